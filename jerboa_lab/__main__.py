@@ -1,0 +1,3 @@
+from jerboa_lab.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""jerboa_lab.analysis (see docs/architecture.md)."""

@@ -1,0 +1,50 @@
+"""Typed errors. Library code raises these; only the CLI turns them into one-line messages.
+
+Like python-can, each error also inherits the matching built-in so callers can catch either.
+"""
+
+from __future__ import annotations
+
+
+class JerboaError(Exception):
+    """Base of every error Jerboa Lab raises on purpose."""
+
+
+class ProfileError(JerboaError, ValueError):
+    """A profile (DBC or calibration TOML) is missing, malformed or inconsistent.
+
+    The message always names the file, the key (when there is one) and the problem.
+    """
+
+    def __init__(self, path: object, problem: str, key: str | None = None, fix: str | None = None):
+        self.path = str(path)
+        self.key = key
+        self.problem = problem
+        self.fix = fix
+        where = f"{self.path}: {key}: " if key else f"{self.path}: "
+        msg = where + problem + (f" ({fix})" if fix else "")
+        super().__init__(msg)
+
+
+class InputFormatError(JerboaError, ValueError):
+    """An input file cannot be read as the format its suffix or contents claim."""
+
+
+class TruncatedFileError(InputFormatError):
+    """A file ended early; ``recovered`` says how much was read before the damage."""
+
+    def __init__(self, msg: str, recovered: object = None):
+        super().__init__(msg)
+        self.recovered = recovered
+
+
+class SourceError(JerboaError, OSError):
+    """A live source (CAN interface, socket) could not be opened or failed while running."""
+
+
+class SafetyError(JerboaError, PermissionError):
+    """A command that could move a motor was refused (no token, not armed, bad value...)."""
+
+
+class ConfigError(JerboaError, ValueError):
+    """A command-line option or mapping file has an invalid value."""

@@ -1,0 +1,1 @@
+"""jerboa_lab.ingest (see docs/architecture.md)."""

@@ -1,0 +1,482 @@
+"""Robot profiles: the bus description (a DBC file) plus a calibration/parameter TOML file.
+
+A profile is everything Jerboa Lab knows about one robot: which frames it sends, how encoder counts
+become angles, the robot's masses and leg model, and the controller gains with their safe bounds.
+The default profile ``jerboa-boom-v1`` ships in the package; ``--profile PATH`` takes a user's TOML
+(whose ``profile.dbc`` key points at its DBC, relative to the TOML).
+
+Every validation error is a :class:`~jerboa_lab.errors.ProfileError` naming file, key and problem.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jerboa_lab.errors import ProfileError
+
+DEFAULT_PROFILE = "jerboa-boom-v1"
+DATA_DIR = Path(__file__).with_name("data")
+
+MOTORS: tuple[str, ...] = ("hip_left", "hip_right", "tail_a", "tail_b")
+"""Motor names in bus order (MotorStatus/MotorCommand IDs follow this order)."""
+
+GAIN_NAMES: tuple[str, ...] = ("k_t", "k_p", "xdot_star", "k", "k_g", "eps", "t_s", "leap")
+"""The 8 controller gains, in param-id order."""
+
+REQUIRED_MESSAGES: dict[str, tuple[str, ...]] = {
+    "EStop": ("magic", "reason"),
+    "Arm": ("arm", "seq"),
+    "LabHeartbeat": ("counter",),
+    "Boom": ("yaw", "elevation", "pitch", "counter"),
+    **{
+        f"MotorStatus{m.title().replace('_', '')}": (
+            "position",
+            "velocity",
+            "current",
+            "temperature",
+            "counter",
+        )
+        for m in MOTORS
+    },
+    **{f"MotorCommand{m.title().replace('_', '')}": ("torque", "mode", "counter") for m in MOTORS},
+    "ControllerState": ("mode", "body", "stride", "armed", "counter"),
+    "ControllerTargets": ("td_angle", "pump_accel", "target_speed", "counter"),
+    "GainSet": ("param", "seq", "value"),
+    "GainAck": ("param", "seq", "status", "value"),
+    "GainReport": ("param", "value"),
+    "Health": ("battery", "faults", "counter"),
+}
+
+
+def motor_message(kind: str, motor: str) -> str:
+    """DBC message name for a motor: ``motor_message('MotorStatus', 'hip_left')`` -> MotorStatusHipLeft."""
+    return kind + motor.title().replace("_", "")
+
+
+@dataclass(frozen=True)
+class GainSpec:
+    """One controller gain: bus param id, unit, default and safe bounds."""
+
+    name: str
+    id: int
+    unit: str
+    default: float
+    min: float
+    max: float
+    description: str = ""
+
+    def clamp(self, value: float) -> tuple[float, bool]:
+        """Value limited to the safe bounds, and whether it had to be limited."""
+        v = min(max(float(value), self.min), self.max)
+        return v, v != float(value)
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    bitrate_bps: int = 1_000_000
+    gap_threshold_s: float = 0.010
+    telemetry_rate_hz: float = 500.0
+
+
+@dataclass(frozen=True)
+class BoomCalibration:
+    """Boom geometry: z = h_pivot + R sin(elev), x = R cos(elev) * yaw (arc length at hip height)."""
+
+    radius_m: float = 1.2
+    pivot_height_m: float = 0.15
+    yaw_zero_rad: float = 0.0
+    elevation_zero_rad: float = 0.0
+    pitch_zero_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class MotorCalibration:
+    """angle = direction * (encoder - zero_rad)."""
+
+    zero_rad: float = 0.0
+    direction: int = 1
+
+
+@dataclass(frozen=True)
+class TorqueCalibration:
+    """Motor current to torque: K_T, or a flux-saturation table (odd-extended) when given."""
+
+    kt_nm_per_a: float = 0.095
+    motor_stall_nm: float = 3.5
+    current_a: tuple[float, ...] | None = None
+    torque_nm: tuple[float, ...] | None = None
+
+    def torque(self, current_a: np.ndarray | float) -> np.ndarray:
+        """Torque of one motor (N*m) from its q-axis current (A)."""
+        i = np.asarray(current_a, dtype=np.float64)
+        if self.current_a is None:
+            return self.kt_nm_per_a * i
+        return np.sign(i) * np.interp(np.abs(i), self.current_a, self.torque_nm)  # type: ignore[arg-type]
+
+    def current(self, torque_nm: np.ndarray | float) -> np.ndarray:
+        """Inverse of :meth:`torque` (the simulator's current sensor uses it)."""
+        tau = np.asarray(torque_nm, dtype=np.float64)
+        if self.current_a is None:
+            return tau / self.kt_nm_per_a
+        return np.sign(tau) * np.interp(np.abs(tau), self.torque_nm, self.current_a)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Rigid-body parameters of the planar tailed monoped (paper's Table I and domain digest)."""
+
+    body_mass_kg: float = 2.269
+    tail_mass_kg: float = 0.150
+    leg_length_m: float = 0.105
+    tail_length_m: float = 0.3
+    inertia_ratio: float = 0.758
+    com_offset_m: tuple[float, float] = (0.0, 0.0)
+    gravity_mps2: float = 9.81
+
+    @property
+    def total_mass_kg(self) -> float:
+        return self.body_mass_kg + self.tail_mass_kg
+
+    @property
+    def tail_inertia_kgm2(self) -> float:
+        """i_t = m_t * rho_t^2 about the hip."""
+        return self.tail_mass_kg * self.tail_length_m**2
+
+    @property
+    def body_inertia_kgm2(self) -> float:
+        """i_b = inertia_ratio * i_t (about the hip)."""
+        return self.inertia_ratio * self.tail_inertia_kgm2
+
+    @property
+    def m2(self) -> np.ndarray:
+        """Attitude inertia M2 = [[i_b + i_t, i_t], [i_t, i_t]] (kg*m^2); a = M2 (phi1, phi2)."""
+        ib, it = self.body_inertia_kgm2, self.tail_inertia_kgm2
+        return np.array([[ib + it, it], [it, it]])
+
+
+@dataclass(frozen=True)
+class LegModel:
+    """Stance spring-damper of the compliant leg, as natural frequency and damping ratio."""
+
+    omega_radps: float = 30.0
+    damping_ratio: float = 0.12
+
+    def stiffness(self, mass_kg: float) -> float:
+        """k_s = m * omega^2 (N/m)."""
+        return mass_kg * self.omega_radps**2
+
+    def damping(self, mass_kg: float) -> float:
+        """c = 2 * beta * omega * m (N*s/m)."""
+        return 2.0 * self.damping_ratio * self.omega_radps * mass_kg
+
+    def static_sag_m(self, gravity: float = 9.81) -> float:
+        return gravity / self.omega_radps**2
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A loaded, validated robot profile."""
+
+    name: str
+    path: Path
+    dbc_path: Path
+    description: str = ""
+    bus: BusConfig = field(default_factory=BusConfig)
+    boom: BoomCalibration = field(default_factory=BoomCalibration)
+    motors: Mapping[str, MotorCalibration] = field(default_factory=dict)
+    torque: TorqueCalibration = field(default_factory=TorqueCalibration)
+    robot: RobotParams = field(default_factory=RobotParams)
+    leg: LegModel = field(default_factory=LegModel)
+    gains: Mapping[str, GainSpec] = field(default_factory=dict)
+    hash: str = ""
+
+    @cached_property
+    def db(self) -> Any:
+        """The cantools database of the profile's DBC."""
+        return _load_dbc(self.dbc_path)
+
+    @cached_property
+    def codec(self) -> Any:
+        """Vectorised frame codec built from the DBC (see :mod:`jerboa_lab.model.codec`)."""
+        from jerboa_lab.model.codec import Codec
+
+        return Codec.from_db(self.db, source=self.dbc_path)
+
+    def frame_id(self, message: str) -> int:
+        return int(self.db.get_message_by_name(message).frame_id)
+
+    def gain_by_id(self, param: int) -> GainSpec | None:
+        for g in self.gains.values():
+            if g.id == param:
+                return g
+        return None
+
+    def default_gains(self) -> dict[str, float]:
+        return {name: g.default for name, g in self.gains.items()}
+
+    def calibration_text(self) -> str:
+        return self.path.read_text(encoding="utf-8")
+
+
+# ----------------------------------------------------------------------------------------- loading
+
+
+def load_profile(spec: str | Path | Profile | None = None) -> Profile:
+    """Load a profile by built-in name (default ``jerboa-boom-v1``) or TOML path, and validate it."""
+    if isinstance(spec, Profile):
+        return spec
+    if spec is None or str(spec) == DEFAULT_PROFILE:
+        path = DATA_DIR / f"{DEFAULT_PROFILE}.toml"
+    else:
+        path = Path(spec)
+        if path.is_dir():
+            tomls = sorted(path.glob("*.toml"))
+            if len(tomls) != 1:
+                raise ProfileError(path, "a profile folder must hold exactly one .toml file")
+            path = tomls[0]
+        if not path.exists():
+            builtin = DATA_DIR / f"{spec}.toml"
+            if builtin.exists():
+                path = builtin
+            else:
+                raise ProfileError(
+                    path, "no such profile file", fix=f"built-in profiles: {DEFAULT_PROFILE}"
+                )
+    return _parse(path)
+
+
+def _parse(path: Path) -> Profile:
+    try:
+        raw_bytes = path.read_bytes()
+        doc = tomllib.loads(raw_bytes.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ProfileError(path, f"not UTF-8 text ({e.reason})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ProfileError(path, f"invalid TOML: {e}") from None
+    except OSError as e:
+        raise ProfileError(path, f"cannot read: {e.strerror}") from None
+
+    r = _Reader(path, doc)
+    name = r.str_("profile.name")
+    dbc_rel = r.str_("profile.dbc")
+    dbc_path = (path.parent / dbc_rel).resolve()
+    if not dbc_path.exists():
+        raise ProfileError(path, f"DBC file {dbc_rel!r} not found next to the profile", "profile.dbc")
+
+    bus = BusConfig(
+        bitrate_bps=int(r.num("bus.bitrate_bps", BusConfig.bitrate_bps, lo=10_000, integer=True)),
+        gap_threshold_s=r.num("bus.gap_threshold_s", BusConfig.gap_threshold_s, lo=1e-4, hi=10.0),
+        telemetry_rate_hz=r.num("bus.telemetry_rate_hz", 500.0, lo=1.0, hi=10_000.0),
+    )
+    boom = BoomCalibration(
+        radius_m=r.num("boom.radius_m", 1.2, lo=0.05, hi=20.0),
+        pivot_height_m=r.num("boom.pivot_height_m", 0.15, lo=-5.0, hi=5.0),
+        yaw_zero_rad=r.num("boom.yaw_zero_rad", 0.0),
+        elevation_zero_rad=r.num("boom.elevation_zero_rad", 0.0),
+        pitch_zero_rad=r.num("boom.pitch_zero_rad", 0.0),
+    )
+    motors: dict[str, MotorCalibration] = {}
+    for m in MOTORS:
+        d = r.num(f"motors.{m}.direction", 1, integer=True)
+        if d not in (-1, 1):
+            raise ProfileError(path, f"must be 1 or -1, got {d}", f"motors.{m}.direction")
+        motors[m] = MotorCalibration(zero_rad=r.num(f"motors.{m}.zero_rad", 0.0), direction=int(d))
+    extra = set(r.table("motors")) - set(MOTORS)
+    if extra:
+        raise ProfileError(
+            path, f"unknown motor(s) {sorted(extra)}", "motors", fix=f"expected {list(MOTORS)}"
+        )
+
+    cur = r.get("torque.current_a")
+    tq = r.get("torque.torque_nm")
+    if (cur is None) != (tq is None):
+        raise ProfileError(
+            path, "current_a and torque_nm must be given together", "torque.current_a"
+        )
+    if cur is not None:
+        cur_t = r.num_list("torque.current_a")
+        tq_t = r.num_list("torque.torque_nm")
+        if len(cur_t) != len(tq_t) or len(cur_t) < 2:
+            raise ProfileError(path, "needs >= 2 points, as many as current_a", "torque.torque_nm")
+        if any(b <= a for a, b in zip(cur_t, cur_t[1:], strict=False)) or cur_t[0] < 0:
+            raise ProfileError(path, "must be >= 0 and strictly ascending", "torque.current_a")
+        if any(b < a for a, b in zip(tq_t, tq_t[1:], strict=False)):
+            raise ProfileError(path, "must be non-decreasing", "torque.torque_nm")
+        cur, tq = tuple(cur_t), tuple(tq_t)
+    torque = TorqueCalibration(
+        kt_nm_per_a=r.num("torque.kt_nm_per_a", 0.095, lo=1e-4, hi=100.0),
+        motor_stall_nm=r.num("torque.motor_stall_nm", 3.5, lo=1e-3, hi=1000.0),
+        current_a=cur,
+        torque_nm=tq,
+    )
+    com = r.num_list("robot.com_offset_m", [0.0, 0.0])
+    if len(com) != 2:
+        raise ProfileError(path, "must be [forward, up] in metres", "robot.com_offset_m")
+    robot = RobotParams(
+        body_mass_kg=r.num("robot.body_mass_kg", 2.269, lo=1e-3, hi=1e3, open_lo=True),
+        tail_mass_kg=r.num("robot.tail_mass_kg", 0.150, lo=1e-4, hi=1e3, open_lo=True),
+        leg_length_m=r.num("robot.leg_length_m", 0.105, lo=1e-3, hi=10.0),
+        tail_length_m=r.num("robot.tail_length_m", 0.3, lo=1e-3, hi=10.0),
+        inertia_ratio=r.num("robot.inertia_ratio", 0.758, lo=1e-4, hi=1e4),
+        com_offset_m=(float(com[0]), float(com[1])),
+        gravity_mps2=r.num("robot.gravity_mps2", 9.81, lo=0.0, hi=100.0),
+    )
+    leg = LegModel(
+        omega_radps=r.num("leg.omega_radps", 30.0, lo=0.1, hi=1e4),
+        damping_ratio=r.num("leg.damping_ratio", 0.12, lo=0.0, hi=10.0),
+    )
+    gains = _parse_gains(r)
+
+    from jerboa_lab.model.codec import Codec
+
+    db = _load_dbc(dbc_path)
+    _check_dbc(db, dbc_path)
+    Codec.from_db(db, source=dbc_path)  # refuses layouts the vectorised codec cannot handle
+
+    digest = hashlib.sha256(raw_bytes + b"\0" + dbc_path.read_bytes()).hexdigest()[:16]
+    prof = Profile(
+        name=name,
+        path=path.resolve(),
+        dbc_path=dbc_path,
+        description=str(r.get("profile.description") or ""),
+        bus=bus,
+        boom=boom,
+        motors=motors,
+        torque=torque,
+        robot=robot,
+        leg=leg,
+        gains=gains,
+        hash=digest,
+    )
+    prof.__dict__["db"] = db  # cached_property slot: reuse the database we just validated
+    return prof
+
+
+def _parse_gains(r: _Reader) -> dict[str, GainSpec]:
+    table = r.table("gains")
+    missing = [g for g in GAIN_NAMES if g not in table]
+    if missing:
+        raise ProfileError(r.path, f"missing gain(s) {missing}", "gains", fix="every gain needs a table")
+    gains: dict[str, GainSpec] = {}
+    ids: dict[int, str] = {}
+    for gname in table:
+        k = f"gains.{gname}"
+        gid = int(r.num(f"{k}.id", None, lo=0, hi=255, integer=True))
+        if gid in ids:
+            raise ProfileError(r.path, f"id {gid} is used by {ids[gid]} too", f"{k}.id")
+        ids[gid] = gname
+        lo, hi = r.num(f"{k}.min", None), r.num(f"{k}.max", None)
+        default = r.num(f"{k}.default", None)
+        if not lo <= hi:
+            raise ProfileError(r.path, f"min {lo} > max {hi}", f"{k}.min")
+        if not lo <= default <= hi:
+            raise ProfileError(r.path, f"default {default} outside [{lo}, {hi}]", f"{k}.default")
+        gains[gname] = GainSpec(
+            name=gname,
+            id=gid,
+            unit=str(r.get(f"{k}.unit") or ""),
+            default=default,
+            min=lo,
+            max=hi,
+            description=str(r.get(f"{k}.description") or ""),
+        )
+    return dict(sorted(gains.items(), key=lambda kv: kv[1].id))
+
+
+def _load_dbc(path: Path) -> Any:
+    import cantools
+
+    try:
+        return cantools.database.load_file(str(path), database_format="dbc", strict=True)
+    except Exception as e:  # cantools raises many types; they all mean "bad DBC"
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ProfileError(path, f"invalid DBC: {first}") from None
+
+
+def _check_dbc(db: Any, path: Path) -> None:
+    names = {m.name: m for m in db.messages}
+    for msg, sigs in REQUIRED_MESSAGES.items():
+        if msg not in names:
+            raise ProfileError(path, "message missing from the DBC", msg)
+        have = {s.name for s in names[msg].signals}
+        for s in sigs:
+            if s not in have:
+                raise ProfileError(path, "signal missing from the DBC", f"{msg}.{s}")
+        if names[msg].is_extended_frame:
+            raise ProfileError(path, "the Jerboa bus uses 11-bit IDs", msg)
+
+
+class _Reader:
+    """Typed access to nested TOML keys with errors that name file and dotted key."""
+
+    def __init__(self, path: Path, doc: dict[str, Any]):
+        self.path = path
+        self.doc = doc
+
+    def get(self, key: str) -> Any:
+        node: Any = self.doc
+        for part in key.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return None
+            node = node[part]
+        return node
+
+    def table(self, key: str) -> dict[str, Any]:
+        v = self.get(key)
+        if v is None:
+            return {}
+        if not isinstance(v, dict):
+            raise ProfileError(self.path, "must be a table", key)
+        return v
+
+    def str_(self, key: str) -> str:
+        v = self.get(key)
+        if not isinstance(v, str) or not v:
+            raise ProfileError(self.path, "required text value is missing", key)
+        return v
+
+    def num(
+        self,
+        key: str,
+        default: float | None,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        integer: bool = False,
+        open_lo: bool = False,
+    ) -> float:
+        v = self.get(key)
+        if v is None:
+            if default is None:
+                raise ProfileError(self.path, "required number is missing", key)
+            return default
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ProfileError(self.path, f"must be a number, got {type(v).__name__} {v!r}", key)
+        if integer and not float(v).is_integer():
+            raise ProfileError(self.path, f"must be a whole number, got {v}", key)
+        if not math.isfinite(v):
+            raise ProfileError(self.path, f"must be finite, got {v}", key)
+        if lo is not None and (v < lo or (open_lo and v <= 0)):
+            raise ProfileError(self.path, f"{v} is below the minimum {lo}", key)
+        if hi is not None and v > hi:
+            raise ProfileError(self.path, f"{v} is above the maximum {hi}", key)
+        return int(v) if integer else float(v)
+
+    def num_list(self, key: str, default: list[float] | None = None) -> list[float]:
+        v = self.get(key)
+        if v is None and default is not None:
+            return default
+        if not isinstance(v, list) or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+        ):
+            raise ProfileError(self.path, "must be a list of finite numbers", key)
+        return [float(x) for x in v]

@@ -1,0 +1,1 @@
+"""jerboa_lab.sim2d (see docs/architecture.md)."""

@@ -1,0 +1,1 @@
+"""jerboa_lab.webui (see docs/architecture.md)."""
