@@ -21,7 +21,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim", "run the simulated Jerboa: on a CAN bus in real time, or to a file"),
     "record": ("record", "record every frame of a live CAN bus to MCAP, losslessly"),
     "info": ("info", "summarise a log: duration, channels, per-ID counts, rates, drops"),
-    "convert": ("convert", "convert logs: CAN logs -> MCAP, MCAP -> candump/asc/blf, telemetry -> csv/parquet/mat"),
+    "convert": (
+        "convert",
+        "convert logs: CAN logs -> MCAP, MCAP -> candump/asc/blf, telemetry -> csv/parquet/mat",
+    ),
     "strides": ("strides", "batch stride analysis of many logs -> stride table (csv/parquet)"),
     "report": ("report", "composition figure, return maps and stride summary -> html/pdf/png"),
     "export": ("export", "export a log to a Rerun recording (.rrd)"),

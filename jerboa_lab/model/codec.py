@@ -98,9 +98,13 @@ class Codec:
                     shift = msb - s.length + 1
                     top = msb + 1
                 if shift < 0 or top > 64:
-                    raise ProfileError(source, "signal does not fit in 8 bytes", f"{m.name}.{s.name}")
+                    raise ProfileError(
+                        source, "signal does not fit in 8 bytes", f"{m.name}.{s.name}"
+                    )
                 if s.is_float and s.length not in (32, 64):
-                    raise ProfileError(source, "float signals must be 32 or 64 bits", f"{m.name}.{s.name}")
+                    raise ProfileError(
+                        source, "float signals must be 32 or 64 bits", f"{m.name}.{s.name}"
+                    )
                 sigs[s.name] = SignalLayout(
                     name=s.name,
                     shift=shift,
@@ -144,11 +148,12 @@ class Codec:
             assert w is not None
             v = (w >> np.uint64(s.shift)) & np.uint64(s.mask)
             if s.is_float:
-                out[s.name] = (
-                    v.astype(np.uint32).view(np.float32).astype(np.float64)
-                    if s.length == 32
-                    else v.view(np.float64)
-                )
+                with np.errstate(invalid="ignore"):  # NaN payloads are legal values
+                    out[s.name] = (
+                        v.astype(np.uint32).view(np.float32).astype(np.float64)
+                        if s.length == 32
+                        else v.view(np.float64)
+                    )
             elif s.signed:
                 iv = v.astype(np.int64)
                 half = np.int64(1 << (s.length - 1))

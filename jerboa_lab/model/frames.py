@@ -101,8 +101,12 @@ class FrameBatch:
 
     def __post_init__(self) -> None:
         n = len(self.t)
-        if not (len(self.arb_id) == len(self.dlc) == len(self.flags) == n and self.data.shape == (n, 8)):
-            raise ValueError("FrameBatch arrays must have matching lengths and data of shape (N, 8)")
+        if not (
+            len(self.arb_id) == len(self.dlc) == len(self.flags) == n and self.data.shape == (n, 8)
+        ):
+            raise ValueError(
+                "FrameBatch arrays must have matching lengths and data of shape (N, 8)"
+            )
 
     def __len__(self) -> int:
         return len(self.t)

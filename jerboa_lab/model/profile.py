@@ -270,7 +270,9 @@ def _parse(path: Path) -> Profile:
     dbc_rel = r.str_("profile.dbc")
     dbc_path = (path.parent / dbc_rel).resolve()
     if not dbc_path.exists():
-        raise ProfileError(path, f"DBC file {dbc_rel!r} not found next to the profile", "profile.dbc")
+        raise ProfileError(
+            path, f"DBC file {dbc_rel!r} not found next to the profile", "profile.dbc"
+        )
 
     bus = BusConfig(
         bitrate_bps=int(r.num("bus.bitrate_bps", BusConfig.bitrate_bps, lo=10_000, integer=True)),
@@ -365,7 +367,9 @@ def _parse_gains(r: _Reader) -> dict[str, GainSpec]:
     table = r.table("gains")
     missing = [g for g in GAIN_NAMES if g not in table]
     if missing:
-        raise ProfileError(r.path, f"missing gain(s) {missing}", "gains", fix="every gain needs a table")
+        raise ProfileError(
+            r.path, f"missing gain(s) {missing}", "gains", fix="every gain needs a table"
+        )
     gains: dict[str, GainSpec] = {}
     ids: dict[int, str] = {}
     for gname in table:

@@ -68,7 +68,9 @@ COLUMNS: tuple[Column, ...] = (
     # joints
     _c("theta1_rad", "rad", "leg angle relative to body: mean of the two hip motors"),
     _c("theta1dot_radps", "rad/s", "leg angular velocity: mean of the two hip motor velocities"),
-    _c("phi2_rad", "rad", "tail angle relative to body (0 = straight aft): mean of the tail motors"),
+    _c(
+        "phi2_rad", "rad", "tail angle relative to body (0 = straight aft): mean of the tail motors"
+    ),
     _c("phi2dot_radps", "rad/s", "tail angular velocity: mean of the two tail motor velocities"),
     _c("tail_yaw_rad", "rad", "tail yaw: half the difference of the two tail motors"),
     _c("tau_hip_nm", "N*m", "hip torque on the leg, measured: K_T (i_left + i_right)"),
@@ -77,19 +79,37 @@ COLUMNS: tuple[Column, ...] = (
     _c("tau_tail_cmd_nm", "N*m", "tail torque commanded (sum of the two tail motor commands)"),
     *_MOTOR_COLS,
     # controller
-    _c("mode", "", "ControllerState.mode (0 idle, 1 stance, 2 flight, 3 fault, 4 e-stopped); -1 unknown", "int8"),
-    _c("body", "", "ControllerState.body (0 unknown, 1 vertical, 2 point-mass, 3 planar); -1 unknown", "int8"),
+    _c(
+        "mode",
+        "",
+        "ControllerState.mode (0 idle, 1 stance, 2 flight, 3 fault, 4 e-stopped); -1 unknown",
+        "int8",
+    ),
+    _c(
+        "body",
+        "",
+        "ControllerState.body (0 unknown, 1 vertical, 2 point-mass, 3 planar); -1 unknown",
+        "int8",
+    ),
     _c("stride_counter", "", "ControllerState.stride, unwrapped; -1 unknown", "int64"),
     _c("armed", "", "ControllerState.armed (1/0); -1 unknown", "int8"),
     _c("td_angle_cmd_rad", "rad", "commanded absolute touchdown angle theta_s (ControllerTargets)"),
     _c("pump_accel_cmd_mps2", "m/s^2", "commanded pump acceleration (ControllerTargets)"),
     _c("target_speed_cmd_mps", "m/s", "target speed in force (ControllerTargets)"),
-    *(_c(f"gain_{g}", "", f"gain {g} in force (GainReport/GainAck, held); NaN until first report") for g in GAIN_NAMES),
+    *(
+        _c(f"gain_{g}", "", f"gain {g} in force (GainReport/GainAck, held); NaN until first report")
+        for g in GAIN_NAMES
+    ),
     _c("battery_v", "V", "battery voltage (Health)"),
     _c("faults", "", "Health.faults bit field; -1 unknown", "int32"),
     # validity
     *(
-        _c(f"valid_{g}", "", f"frames of group {g} bracket this sample within the gap threshold", "bool")
+        _c(
+            f"valid_{g}",
+            "",
+            f"frames of group {g} bracket this sample within the gap threshold",
+            "bool",
+        )
         for g in ("boom", *MOTORS, *(f"cmd_{m}" for m in MOTORS), "state", "targets", "health")
     ),
     _c("valid", "", "kinematic state known: boom and all four motor status groups valid", "bool"),

@@ -1,0 +1,580 @@
+"""Decoded CAN signals -> the canonical telemetry table. Pure and vectorised.
+
+Method (documented in docs/telemetry.md):
+
+1. Frames are grouped by message (``Codec.split``), sorted by receive time, decoded to raw counts.
+2. Modular signals are unwrapped in counts: boom yaw (int24, wraps after 512 turns) and motor
+   positions (int16 of 1e-4 rad, wrap at +-3.2768 rad); ControllerState.stride (uint16).
+3. Calibration (profile): zero offsets and direction signs per encoder/motor; boom geometry
+   z = h_pivot + R sin(elev), x = R cos(elev) yaw; torque from current with K_T or a table.
+4. Alignment: each group's frames carry their own timestamps. Continuous signals are linearly
+   interpolated onto the uniform grid t_k = k / rate (from the first frame) between the two frames of
+   that group bracketing t_k; discrete signals (mode, body, stride, armed, faults, targets, gains,
+   battery) hold the previous frame's value.
+5. Validity: a grid sample is valid for a group when its bracketing frames are at most
+   ``max(gap_threshold_s, 2.5 * nominal period)`` apart. Samples in a gap are invalid and NaN; an
+   isolated dropped frame (one missing 2 ms frame) leaves a 4 ms span: interpolated and counted.
+6. Velocities of boom-derived signals (x, z, phi1) are Savitzky-Golay derivatives (window 11
+   samples = 22 ms at 500 Hz, cubic) computed separately on each contiguous valid run: never across
+   a gap. Joint velocities are the motors' own measured velocities.
+7. Drops per message from rolling uint8 counters, disambiguated with timestamps (counters alias
+   after 256 periods): n = dc + 256 * round((dt / period - dc) / 256) frames elapsed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from jerboa_lab.model.codec import SplitFrames
+from jerboa_lab.model.frames import FrameBatch
+from jerboa_lab.model.profile import GAIN_NAMES, MOTORS, Profile, motor_message
+from jerboa_lab.model.telemetry import COLUMNS, Telemetry, TelemetryMeta, empty_column
+
+SG_WINDOW = 11
+SG_POLYORDER = 3
+YAW_MODULUS = 1 << 24
+POS_MODULUS = 1 << 16
+STRIDE_MODULUS = 1 << 16
+
+
+# ----------------------------------------------------------------------------------- helpers
+
+
+def unwrap_counts(raw: np.ndarray, modulus: int, hint: float | None = None) -> np.ndarray:
+    """Unwrap modular integer counts; ``hint`` (a previous unwrapped value) picks the first turn."""
+    raw = np.asarray(raw, dtype=np.int64)
+    if raw.size == 0:
+        return raw.astype(np.float64)
+    half = modulus // 2
+    d = np.diff(raw)
+    d = (d + half) % modulus - half
+    out = np.empty(raw.size, np.int64)
+    out[0] = raw[0]
+    if hint is not None:
+        out[0] = raw[0] + modulus * int(np.round((hint - raw[0]) / modulus))
+    np.cumsum(d, out=out[1:])
+    out[1:] += out[0]
+    return out.astype(np.float64)
+
+
+def frames_elapsed(t: np.ndarray, counter: np.ndarray, period_s: float) -> np.ndarray:
+    """Frames elapsed between consecutive frames (1 = none dropped, 0 = duplicate)."""
+    if len(t) < 2:
+        return np.empty(0, np.int64)
+    dc = np.diff(np.asarray(counter, np.int64)) % 256
+    est = np.diff(t) / period_s
+    return dc + 256 * np.round((est - dc) / 256.0).astype(np.int64)
+
+
+@dataclass
+class _Bracket:
+    """Where each grid time falls among one group's frame times."""
+
+    j: np.ndarray  # index of the frame at or before t_k (clipped)
+    valid: np.ndarray  # bracketing frames within the gap threshold
+    bridged: np.ndarray  # valid, but across at least one missing frame
+
+
+def _bracket(tf: np.ndarray, tg: np.ndarray, thr: float, period: float | None) -> _Bracket:
+    n = len(tf)
+    if n == 0:
+        z = np.zeros(len(tg), bool)
+        return _Bracket(np.zeros(len(tg), np.int64), z, z.copy())
+    eps = 1e-6  # a frame within 1 us of a grid time counts as at that time
+    right = np.searchsorted(tf, tg + eps, side="right")
+    prev = np.clip(right - 1, 0, n - 1)
+    nxt = np.clip(right, 0, n - 1)
+    span = tf[nxt] - tf[prev]
+    at_last = right == n
+    valid = (right >= 1) & np.where(at_last, tg - tf[n - 1] <= eps, span <= thr)
+    bridged = valid & ~at_last & (span > 1.5 * period) if period else np.zeros(len(tg), bool)
+    return _Bracket(prev, valid, bridged)
+
+
+def _interp(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, br: _Bracket) -> np.ndarray:
+    if len(tf) == 0:
+        return np.full(len(tg), np.nan)
+    out = np.interp(tg, tf, vf)
+    out[~br.valid] = np.nan
+    return out
+
+
+def _hold(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, fill: float = np.nan) -> np.ndarray:
+    """Previous value (sample-and-hold); ``fill`` before the first frame."""
+    if len(tf) == 0:
+        return np.full(len(tg), fill)
+    j = np.searchsorted(tf, tg, side="right") - 1
+    out = np.asarray(vf, np.float64)[np.clip(j, 0, None)]
+    out[j < 0] = fill
+    return out
+
+
+def savgol_runs(y: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
+    """d/dt of ``y`` by Savitzky-Golay on each contiguous valid run; NaN outside runs."""
+    from scipy.signal import savgol_filter
+
+    out = np.full(len(y), np.nan)
+    if not valid.any():
+        return out
+    v = valid.astype(np.int8)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], v, [0]))))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        seg = y[a:b]
+        if b - a >= SG_WINDOW:
+            out[a:b] = savgol_filter(seg, SG_WINDOW, SG_POLYORDER, deriv=1, delta=dt)
+        elif b - a >= 2:
+            out[a:b] = np.gradient(seg, dt)
+    return out
+
+
+def _gap_list(group: str, tf: np.ndarray, thr: float, t0: float) -> list[tuple[str, float, float]]:
+    if len(tf) < 2:
+        return []
+    d = np.diff(tf)
+    idx = np.flatnonzero(d > thr)
+    return [(group, float(tf[i] - t0), float(tf[i + 1] - t0)) for i in idx]
+
+
+# ----------------------------------------------------------------------------------- main
+
+
+def frames_to_telemetry(
+    frames: FrameBatch | SplitFrames,
+    profile: Profile,
+    *,
+    source: str = "",
+    t0_unix: float | None = None,
+    rate_hz: float | None = None,
+    t_end_unix: float | None = None,
+    unwrap_hints: Mapping[str, float] | None = None,
+    grid_start: int = 0,
+) -> Telemetry:
+    """Convert CAN frames of the profile's bus to the canonical :class:`Telemetry` table.
+
+    ``t0_unix`` fixes the grid origin (default: the first frame); ``t_end_unix`` its end
+    (default: the last frame); ``grid_start`` skips the first grid indices (live appends).
+    ``unwrap_hints`` ("Boom.yaw", "<Message>.position" -> previous
+    unwrapped raw count) keeps modular signals continuous across incremental calls; the values
+    used are returned in ``meta.extra["unwrap_last"]``.
+    """
+    codec = profile.codec
+    split = codec.split(frames) if isinstance(frames, FrameBatch) else frames
+    rate = float(rate_hz or profile.bus.telemetry_rate_hz)
+    dt = 1.0 / rate
+    msgs: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
+    times_backwards = 0
+    for name, (tf, data) in split.by_name.items():
+        if len(tf) > 1 and np.any(np.diff(tf) < 0):
+            times_backwards += int(np.count_nonzero(np.diff(tf) < 0))
+            order = np.argsort(tf, kind="stable")
+            tf, data = tf[order], data[order]
+        msgs[name] = (tf, codec.decode_raw(name, data))
+
+    all_t = [m[0] for m in msgs.values() if len(m[0])]
+    meta = TelemetryMeta(
+        source=source,
+        profile_name=profile.name,
+        profile_hash=profile.hash,
+        rate_hz=rate,
+        unknown_ids=dict(split.unknown_ids),
+        malformed_frames=dict(split.wrong_dlc),
+        error_frames=split.error_frames,
+    )
+    if times_backwards:
+        meta.extra["timestamps_out_of_order"] = times_backwards
+    if not all_t:
+        meta.t0_unix = float(t0_unix or 0.0)
+        return Telemetry.empty(meta)
+    t0 = float(t0_unix) if t0_unix is not None else min(float(a[0]) for a in all_t)
+    t1 = float(t_end_unix) if t_end_unix is not None else max(float(a[-1]) for a in all_t)
+    n = max(int(np.floor((t1 - t0) * rate + 1e-3)) + 1 - grid_start, 0)
+    tg_rel = (grid_start + np.arange(n, dtype=np.float64)) * dt
+    tg = tg_rel  # work in time relative to t0: absolute Unix seconds lose ~0.2 us of precision
+    msgs = {k: (tf - t0, raw) for k, (tf, raw) in msgs.items()}
+    meta.t0_unix = t0
+    cols: dict[str, np.ndarray] = {"t_s": tg_rel}
+    hints = dict(unwrap_hints or {})
+    unwrap_last: dict[str, float] = {}
+    lay = codec.messages
+
+    def period(name: str) -> float | None:
+        return lay[name].cycle_time_s if name in lay else None
+
+    def thr(name: str) -> float:
+        p = period(name)
+        return max(profile.bus.gap_threshold_s, 2.5 * p) if p else profile.bus.gap_threshold_s
+
+    def account(name: str, group: str, tf: np.ndarray, raw: dict[str, np.ndarray]) -> _Bracket:
+        meta.frame_counts[name] = len(tf)
+        p = period(name)
+        if p and "counter" in raw and len(tf) > 1:
+            el = frames_elapsed(tf, raw["counter"], p)
+            meta.dropped_frames[name] = int(np.clip(el - 1, 0, None).sum())
+            dup = int(np.count_nonzero(el == 0))
+            if dup:
+                meta.duplicate_frames[name] = dup
+        br = _bracket(tf, tg, thr(name), p)
+        meta.interpolated_samples[group] = int(np.count_nonzero(br.bridged))
+        meta.gaps.extend(_gap_list(group, tf, thr(name), 0.0))
+        cols[f"valid_{group}"] = br.valid
+        return br
+
+    # ---- boom
+    boom_name = "Boom"
+    if boom_name in msgs:
+        tf, raw = msgs[boom_name]
+        br = account(boom_name, "boom", tf, raw)
+        sig = lay[boom_name].signals
+        cal = profile.boom
+        yaw_c = unwrap_counts(raw["yaw"], YAW_MODULUS, hints.get("Boom.yaw"))
+        if len(yaw_c):
+            unwrap_last["Boom.yaw"] = float(yaw_c[-1])
+        yaw = yaw_c * sig["yaw"].scale - cal.yaw_zero_rad
+        elev = raw["elevation"] * sig["elevation"].scale - cal.elevation_zero_rad
+        pitch = raw["pitch"] * sig["pitch"].scale - cal.pitch_zero_rad
+        x_f = cal.radius_m * np.cos(elev) * yaw
+        z_f = cal.pivot_height_m + cal.radius_m * np.sin(elev)
+        cols["yaw_rad"] = _interp(tf, yaw, tg, br)
+        cols["elevation_rad"] = _interp(tf, elev, tg, br)
+        cols["x_m"] = _interp(tf, x_f, tg, br)
+        cols["z_m"] = _interp(tf, z_f, tg, br)
+        cols["phi1_rad"] = _interp(tf, pitch, tg, br)
+        cols["xdot_mps"] = savgol_runs(cols["x_m"], br.valid, dt)
+        cols["zdot_mps"] = savgol_runs(cols["z_m"], br.valid, dt)
+        cols["phi1dot_radps"] = savgol_runs(cols["phi1_rad"], br.valid, dt)
+
+    # ---- motors
+    joint: dict[str, dict[str, np.ndarray]] = {}
+    for m in MOTORS:
+        name = motor_message("MotorStatus", m)
+        if name not in msgs:
+            continue
+        tf, raw = msgs[name]
+        br = account(name, m, tf, raw)
+        sig = lay[name].signals
+        mc = profile.motors[m]
+        key = f"{name}.position"
+        pos_c = unwrap_counts(raw["position"], POS_MODULUS, hints.get(key))
+        if len(pos_c):
+            unwrap_last[key] = float(pos_c[-1])
+        pos = mc.direction * (pos_c * sig["position"].scale - mc.zero_rad)
+        vel = mc.direction * raw["velocity"] * sig["velocity"].scale
+        cur = mc.direction * raw["current"] * sig["current"].scale
+        temp = raw["temperature"] * sig["temperature"].scale + sig["temperature"].offset
+        d = {
+            "pos": _interp(tf, pos, tg, br),
+            "vel": _interp(tf, vel, tg, br),
+            "cur": _interp(tf, cur, tg, br),
+        }
+        joint[m] = d
+        cols[f"pos_{m}_rad"] = d["pos"]
+        cols[f"vel_{m}_radps"] = d["vel"]
+        cols[f"current_{m}_a"] = d["cur"]
+        tmp = _hold(tf, temp, tg)
+        tmp[~br.valid] = np.nan
+        cols[f"temp_{m}_c"] = tmp
+
+    def pair(a: str, b: str, q: str, op: str) -> np.ndarray:
+        if a not in joint or b not in joint:
+            return np.full(n, np.nan)
+        if op == "mean":
+            return 0.5 * (joint[a][q] + joint[b][q])
+        if op == "halfdiff":
+            return 0.5 * (joint[a][q] - joint[b][q])
+        return profile.torque.torque(joint[a][q]) + profile.torque.torque(joint[b][q])
+
+    cols["theta1_rad"] = pair("hip_left", "hip_right", "pos", "mean")
+    cols["theta1dot_radps"] = pair("hip_left", "hip_right", "vel", "mean")
+    cols["phi2_rad"] = pair("tail_a", "tail_b", "pos", "mean")
+    cols["phi2dot_radps"] = pair("tail_a", "tail_b", "vel", "mean")
+    cols["tail_yaw_rad"] = pair("tail_a", "tail_b", "pos", "halfdiff")
+    cols["tau_hip_nm"] = pair("hip_left", "hip_right", "cur", "torque")
+    cols["tau_tail_nm"] = pair("tail_a", "tail_b", "cur", "torque")
+
+    # ---- motor commands (torque in the joint's convention: direction applied)
+    cmd: dict[str, np.ndarray] = {}
+    for m in MOTORS:
+        name = motor_message("MotorCommand", m)
+        if name not in msgs:
+            continue
+        tf, raw = msgs[name]
+        br = account(name, f"cmd_{m}", tf, raw)
+        s = lay[name].signals["torque"]
+        tau = profile.motors[m].direction * (raw["torque"] * s.scale + s.offset)
+        tau = np.where(raw["mode"] == 0, 0.0, tau)  # mode off: no torque whatever the field says
+        v = _hold(tf, tau, tg)
+        v[~br.valid] = np.nan
+        cmd[m] = v
+        cols[f"tau_cmd_{m}_nm"] = v
+    if "hip_left" in cmd and "hip_right" in cmd:
+        cols["tau_hip_cmd_nm"] = cmd["hip_left"] + cmd["hip_right"]
+    if "tail_a" in cmd and "tail_b" in cmd:
+        cols["tau_tail_cmd_nm"] = cmd["tail_a"] + cmd["tail_b"]
+
+    # ---- controller state (held)
+    if "ControllerState" in msgs:
+        tf, raw = msgs["ControllerState"]
+        br = account("ControllerState", "state", tf, raw)
+        for col, sig_name in (("mode", "mode"), ("body", "body"), ("armed", "armed")):
+            v = _hold(tf, raw[sig_name], tg, -1)
+            v[~br.valid] = -1
+            cols[col] = v.astype(np.int8)
+        st = unwrap_counts(raw["stride"], STRIDE_MODULUS)
+        v = _hold(tf, st, tg, -1)
+        v[~br.valid] = -1
+        cols["stride_counter"] = v.astype(np.int64)
+    if "ControllerTargets" in msgs:
+        tf, raw = msgs["ControllerTargets"]
+        br = account("ControllerTargets", "targets", tf, raw)
+        sig = lay["ControllerTargets"].signals
+        for col, s in (
+            ("td_angle_cmd_rad", "td_angle"),
+            ("pump_accel_cmd_mps2", "pump_accel"),
+            ("target_speed_cmd_mps", "target_speed"),
+        ):
+            v = _hold(tf, raw[s] * sig[s].scale + sig[s].offset, tg)
+            v[~br.valid] = np.nan
+            cols[col] = v
+    if "Health" in msgs:
+        tf, raw = msgs["Health"]
+        br = account("Health", "health", tf, raw)
+        sig = lay["Health"].signals
+        v = _hold(tf, raw["battery"] * sig["battery"].scale, tg)
+        v[~br.valid] = np.nan
+        cols["battery_v"] = v
+        f = _hold(tf, raw["faults"], tg, -1)
+        f[~br.valid] = -1
+        cols["faults"] = f.astype(np.int32)
+
+    # ---- gains in force: GainReport, and GainAck of applied/clamped changes
+    gt: list[np.ndarray] = []
+    gp: list[np.ndarray] = []
+    gv: list[np.ndarray] = []
+    for name in ("GainReport", "GainAck"):
+        if name not in msgs:
+            continue
+        tf, raw = msgs[name]
+        meta.frame_counts[name] = len(tf)
+        keep = np.ones(len(tf), bool) if name == "GainReport" else raw["status"] <= 1
+        gt.append(tf[keep])
+        gp.append(raw["param"][keep])
+        gv.append(raw["value"][keep])
+    if gt:
+        t_all, p_all, v_all = np.concatenate(gt), np.concatenate(gp), np.concatenate(gv)
+        order = np.argsort(t_all, kind="stable")
+        t_all, p_all, v_all = t_all[order], p_all[order], v_all[order]
+        for g in GAIN_NAMES:
+            spec = profile.gains.get(g)
+            if spec is None:
+                continue
+            sel = p_all == spec.id
+            cols[f"gain_{g}"] = _hold(t_all[sel], v_all[sel], tg)
+    for name in ("GainSet", "EStop", "Arm", "LabHeartbeat"):
+        if name in msgs:
+            meta.frame_counts[name] = len(msgs[name][0])
+
+    # ---- fill anything absent, combine validity
+    for c in COLUMNS:
+        if c.name not in cols:
+            cols[c.name] = empty_column(c.name, n)
+    cols["valid"] = cols["valid_boom"] & np.logical_and.reduce([cols[f"valid_{m}"] for m in MOTORS])
+    meta.extra["unwrap_last"] = unwrap_last
+    return Telemetry(cols, meta)
+
+
+# ----------------------------------------------------------------------------------- signals
+
+
+def signals_to_telemetry(
+    series: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    profile: Profile,
+    *,
+    source: str = "",
+    t0_unix: float | None = None,
+    rate_hz: float | None = None,
+    gap_threshold_s: float | None = None,
+) -> Telemetry:
+    """Already-decoded signals (column name -> (t_unix, values)) onto the uniform grid.
+
+    For third-party logs that carry physical signals instead of frames. Continuous columns are
+    interpolated, integer columns held; gaps longer than the threshold are invalid. Boom-derived
+    velocities are differentiated if not given. The validity of a group is the AND over the given
+    columns of that group; ``valid`` needs x, z, phi1, theta1 and phi2.
+    """
+    from jerboa_lab.model.telemetry import COLUMN_BY_NAME
+
+    unknown = [k for k in series if k not in COLUMN_BY_NAME]
+    if unknown:
+        from jerboa_lab.errors import ConfigError
+
+        raise ConfigError(f"unknown telemetry column(s) {unknown} (see docs/telemetry.md)")
+    rate = float(rate_hz or profile.bus.telemetry_rate_hz)
+    thr_s = float(gap_threshold_s or profile.bus.gap_threshold_s)
+    ts = [np.asarray(t, np.float64) for t, _ in series.values() if len(t)]
+    meta = TelemetryMeta(
+        source=source, profile_name=profile.name, profile_hash=profile.hash, rate_hz=rate
+    )
+    if not ts:
+        return Telemetry.empty(meta)
+    t0 = float(t0_unix) if t0_unix is not None else min(float(a.min()) for a in ts)
+    t1 = max(float(a.max()) for a in ts)
+    n = int(np.floor((t1 - t0) * rate + 1e-3)) + 1
+    tg_rel = np.arange(n) / rate
+    tg = t0 + tg_rel
+    meta.t0_unix = t0
+    cols: dict[str, np.ndarray] = {"t_s": tg_rel}
+    valid_all: dict[str, np.ndarray] = {}
+    for name, (t, v) in series.items():
+        t = np.asarray(t, np.float64)
+        v = np.asarray(v, np.float64)
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+        med = float(np.median(np.diff(t))) if len(t) > 2 else None
+        thr = max(thr_s, 2.5 * med) if med else thr_s
+        br = _bracket(t, tg, thr, med)
+        c = COLUMN_BY_NAME[name]
+        if c.dtype == "float64":
+            cols[name] = _interp(t, v, tg, br)
+        else:
+            h = _hold(t, v, tg, -1)
+            h[~br.valid] = -1
+            cols[name] = h.astype(c.dtype)
+        valid_all[name] = br.valid
+        meta.frame_counts[name] = len(t)
+        meta.gaps.extend(_gap_list(name, t, thr, t0))
+
+    def v_of(names: tuple[str, ...]) -> np.ndarray:
+        got = [valid_all[k] for k in names if k in valid_all]
+        return np.logical_and.reduce(got) if got else np.zeros(n, bool)
+
+    cols["valid_boom"] = v_of(("x_m", "z_m", "phi1_rad"))
+    for src, dst in (("x_m", "xdot_mps"), ("z_m", "zdot_mps"), ("phi1_rad", "phi1dot_radps")):
+        if src in cols and dst not in series:
+            cols[dst] = savgol_runs(cols[src], valid_all[src], 1.0 / rate)
+    kin = v_of(("x_m", "z_m", "phi1_rad", "theta1_rad", "phi2_rad"))
+    for m in MOTORS:
+        cols[f"valid_{m}"] = valid_all.get(f"pos_{m}_rad", kin)
+    for c in COLUMNS:
+        if c.name not in cols:
+            cols[c.name] = empty_column(c.name, n)
+    cols["valid"] = kin
+    return Telemetry(cols, meta)
+
+
+# ----------------------------------------------------------------------------------- live
+
+
+class LiveTelemetry:
+    """Append-only telemetry built incrementally from live frames, keeping the last ``keep_s``.
+
+    :meth:`feed` takes new frames (any order within a batch); :meth:`update` converts what is
+    complete (frames older than ``latency_s``, so every grid sample has its bracketing frames)
+    and appends new grid rows; :meth:`window` returns the newest rows. Each update re-converts
+    ``margin_s`` of already-seen frames so interpolation and velocity filters have context, and
+    unwrap hints keep yaw and motor angles continuous.
+    """
+
+    def __init__(
+        self,
+        profile: Profile,
+        t0_unix: float | None = None,
+        *,
+        keep_s: float = 120.0,
+        latency_s: float = 0.02,
+        margin_s: float = 0.05,
+        source: str = "live",
+    ):
+        self.profile = profile
+        self.t0 = t0_unix
+        self.keep_s = keep_s
+        self.latency_s = latency_s
+        self.margin_s = margin_s
+        self.source = source
+        self.rate = profile.bus.telemetry_rate_hz
+        self._pending: list[FrameBatch] = []
+        self._frames = FrameBatch.empty()  # recent frames (margin context + not yet converted)
+        self._next_k = 0  # next grid index to append
+        self._hints: dict[str, float] = {}
+        self._parts: list[Telemetry] = []
+        self._rows = 0
+        self.t_latest = -np.inf
+        self.meta = TelemetryMeta(
+            source=source, profile_name=profile.name, profile_hash=profile.hash
+        )
+
+    def feed(self, frames: FrameBatch) -> None:
+        if len(frames):
+            self._pending.append(frames)
+            self.t_latest = max(self.t_latest, float(frames.t.max()))
+            if self.t0 is None:
+                self.t0 = float(frames.t.min())
+
+    def update(self) -> int:
+        """Convert complete frames; return the number of rows appended."""
+        if self._pending:
+            self._frames = FrameBatch.concat([self._frames, *self._pending]).sorted_by_time()
+            self._pending = []
+        if self.t0 is None or not len(self._frames):
+            return 0
+        t_end = self.t_latest - self.latency_s
+        k_end = int(np.floor((t_end - self.t0) * self.rate + 1e-3))
+        if k_end < self._next_k:
+            return 0
+        t_from = self.t0 + self._next_k / self.rate - self.margin_s
+        i0 = int(np.searchsorted(self._frames.t, t_from))
+        part = self._frames.take(slice(i0, None))
+        tel = frames_to_telemetry(
+            part,
+            self.profile,
+            source=self.source,
+            t0_unix=self.t0,
+            t_end_unix=self.t0 + k_end / self.rate,
+            unwrap_hints=self._hints,
+            grid_start=self._next_k,
+        )
+        self._accumulate(tel.meta)
+        # keep unwrap continuity from frames up to t_end only (later ones are re-read next time)
+        self._hints.update(tel.meta.extra.get("unwrap_last", {}))
+        new = tel
+        added = len(new)
+        if added:
+            self._parts.append(new)
+            self._rows += added
+            self._next_k += added
+        # drop frames no longer needed for context
+        t_keep = self.t0 + self._next_k / self.rate - self.margin_s
+        j = int(np.searchsorted(self._frames.t, t_keep))
+        if j > 0:
+            self._frames = self._frames.take(slice(j, None))
+        self._trim()
+        return added
+
+    def _accumulate(self, m: TelemetryMeta) -> None:
+        self.meta.t0_unix = self.t0 or 0.0
+        self.meta.rate_hz = self.rate
+        for k, v in m.unknown_ids.items():
+            self.meta.unknown_ids[k] = self.meta.unknown_ids.get(k, 0) + v
+
+    def _trim(self) -> None:
+        max_rows = int(self.keep_s * self.rate)
+        if self._rows > 2 * max_rows or len(self._parts) > 64:
+            tel = Telemetry.concat(self._parts)
+            tel = tel.slice(max(0, len(tel) - max_rows))
+            self._parts = [Telemetry({k: v.copy() for k, v in tel.columns.items()}, tel.meta)]
+            self._rows = len(tel)
+
+    def window(self, seconds: float | None = None) -> Telemetry:
+        """The newest ``seconds`` of telemetry (all kept rows if None)."""
+        self.update()
+        if not self._parts:
+            return Telemetry.empty(self.meta)
+        tel = Telemetry.concat(self._parts) if len(self._parts) > 1 else self._parts[0]
+        if len(self._parts) > 1:
+            self._parts = [tel]
+        if seconds is not None:
+            n = int(seconds * self.rate)
+            tel = tel.slice(max(0, len(tel) - n))
+        return Telemetry(tel.columns, self.meta)
