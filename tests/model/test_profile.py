@@ -160,3 +160,11 @@ def test_help_lists_subcommands_without_heavy_imports():
     assert r.stdout.splitlines()[0] == "[]"
     for cmd in ("demo", "sim", "record", "info", "convert", "strides", "report", "dashboard"):
         assert cmd in r.stdout
+
+
+def test_telemetry_doc_lists_every_column():
+    from jerboa_lab.model.telemetry import COLUMNS
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "telemetry.md").read_text()
+    missing = [c.name for c in COLUMNS if f"`{c.name}`" not in doc]
+    assert not missing
