@@ -1,0 +1,72 @@
+"""Shared helpers for the benchmarks: results, timing (median of repeats) and the machine."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+
+@dataclass
+class Result:
+    """One benchmark figure beside its reference measured in the same run."""
+
+    name: str
+    ours: float
+    unit: str
+    reference: float | None = None
+    reference_name: str = ""
+    target: str = ""  # e.g. ">= 4.5e6" or "<= 4 s"
+    passed: bool | None = None
+    spread: str = ""  # e.g. "min 3.1 / max 3.4 over 5 runs"
+    note: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ratio(self) -> float | None:
+        if self.reference in (None, 0):
+            return None
+        return self.ours / self.reference  # type: ignore[operator]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["ratio"] = self.ratio
+        return d
+
+
+def timed(fn: Callable[[], Any], repeats: int = 5) -> tuple[float, list[float]]:
+    """Median wall time of ``repeats`` calls, and all the times."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), times
+
+
+def spread(times: list[float], scale: float = 1.0, fmt: str = "{:.3g}") -> str:
+    vals = [scale / t if scale != 1.0 else t for t in times]
+    return f"min {fmt.format(min(vals))} / max {fmt.format(max(vals))} over {len(vals)} runs"
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        with open("/proc/meminfo") as f:
+            mem = f"{int(f.readline().split()[1]) / 2**20:.0f} GiB"
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {mem} RAM, Python {platform.python_version()}, {platform.system()}"
