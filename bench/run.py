@@ -60,7 +60,7 @@ def write_doc(results: dict[str, list[Result]], errors: dict[str, str], seconds:
         "|---|---|---|---|---|---|---|---|",
     ]
     notes = []
-    for mod, rs in results.items():
+    for rs in results.values():
         for r in rs:
             res = "—" if r.passed is None else ("pass" if r.passed else "short")
             ref = (
