@@ -1,0 +1,277 @@
+"""Batch ingest benchmark: one hour of the profile's bus, recorded in our MCAP layout -> telemetry.
+
+Measured side by side in one run (see docs/benchmarks.md for the targets):
+
+1. write: a synthetic hour (every DBC message at its cycle time, plausible hopping signals,
+   receive-time jitter), encoded with ``profile.codec.encode`` on arrays, through RecordingWriter;
+2. read: ``read_recording`` (CRC-validated) -> FrameBatch; then ``frames_to_telemetry``;
+3. mcap's own reader iterating every message of the same file (``validate_crcs=True``);
+4. the naive path on a slice: one MCAP message per frame, mcap iteration + cantools decode per
+   frame, scaled to the hour;
+5. third-party frames, one message per frame (ROS 2 can_msgs/Frame, JSON, protobuf) on a slice:
+   read_mcap (frames out) vs mcap's raw iteration of that file;
+6. peak traced memory (tracemalloc) of read + telemetry, against the telemetry table's size.
+
+    python bench/bench_ingest_batch.py                 # the full hour (~18M frames)
+    python bench/bench_ingest_batch.py --seconds 120   # a quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+from jerboa_lab.model.frames import FrameBatch
+from jerboa_lab.model.profile import load_profile
+
+T0 = 1_765_000_000.0
+
+
+def synthetic_bus(profile, seconds: float, seed: int = 0) -> FrameBatch:
+    """Every DBC message with a cycle time, for ``seconds``, time-sorted (receive order)."""
+    rng = np.random.default_rng(seed)
+    codec = profile.codec
+    w = 2 * np.pi * 2.5  # hop frequency
+    parts = []
+    for name, lay in codec.messages.items():
+        if not lay.cycle_time_s:
+            continue
+        n = int(seconds / lay.cycle_time_s)
+        k = np.arange(n)
+        t = T0 + k * lay.cycle_time_s + rng.uniform(0, 80e-6, n)  # receive jitter
+        s = t - T0
+        phys: dict[str, np.ndarray | float] = {}
+        if name == "Boom":
+            phys = {
+                "yaw": 0.4 * s,
+                "elevation": 0.1 + 0.03 * np.sin(w * s),
+                "pitch": 0.05 * np.sin(w * s + 1),
+            }
+        elif name.startswith("MotorStatus"):
+            phase = hash(name) % 7
+            phys = {
+                "position": 0.5 * np.sin(w * s + phase),
+                "velocity": 0.5 * w * np.cos(w * s + phase),
+                "current": 8 * np.sin(w * s) + rng.normal(0, 0.3, n),
+                "temperature": 40.0,
+            }
+        elif name.startswith("MotorCommand"):
+            phys = {"torque": 0.8 * np.sin(w * s), "mode": 1}
+        elif name == "ControllerState":
+            phys = {
+                "mode": np.where(np.sin(w * s) > 0, 1, 2),
+                "body": 3,
+                "stride": (s * 2.5).astype(int) % 65536,
+                "armed": 1,
+            }
+        elif name == "ControllerTargets":
+            phys = {"td_angle": 0.2, "pump_accel": 8.0, "target_speed": 0.5}
+        elif name == "Health":
+            phys = {"battery": 24.5 - 0.0001 * s}
+        elif name == "GainReport":
+            phys = {"param": k % 8, "value": 1.0 + (k % 8)}
+        if "counter" in lay.signals:
+            phys["counter"] = k % 256
+        parts.append(codec.batch(name, t, codec.encode(name, n, **phys)))
+    fb = FrameBatch.concat(parts)
+    return fb.take(np.argsort(fb.t, kind="stable"))
+
+
+CPU: dict[str, float] = {}
+
+
+def timed(fn, *a, **kw):
+    """Result and wall seconds; the process CPU seconds go to CPU[fn name] (the machine is shared)."""
+    c = time.process_time()
+    t = time.perf_counter()
+    out = fn(*a, **kw)
+    CPU[getattr(fn, "__name__", "?")] = time.process_time() - c
+    return out, time.perf_counter() - t
+
+
+def mcap_raw_iteration(path: Path) -> tuple[int, float]:
+    from mcap.reader import make_reader
+
+    t = time.perf_counter()
+    n = 0
+    with path.open("rb") as f:
+        for _ in make_reader(f, validate_crcs=True).iter_messages():
+            n += 1
+    return n, time.perf_counter() - t
+
+
+def naive_slice(profile, fb: FrameBatch, path: Path) -> float:
+    """One MCAP message per frame; mcap iteration + cantools decode per frame. CPU s per frame."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/can", "x-raw-can", 0)
+        ids = fb.arb_id.tolist()
+        for i, t in enumerate(fb.t.tolist()):
+            ns = int(t * 1e9)
+            w.add_message(cid, ns, ids[i].to_bytes(4, "little") + bytes(fb.data[i]), ns)
+        w.finish()
+    db = profile.db
+    t0 = time.process_time()
+    out: dict[int, list] = {}
+    with path.open("rb") as f:
+        for _, _, m in make_reader(f, validate_crcs=True).iter_messages():
+            fid = int.from_bytes(m.data[:4], "little")
+            out.setdefault(fid, []).append(db.decode_message(fid, m.data[4:], decode_choices=False))
+    return (time.process_time() - t0) / len(fb)
+
+
+def third_party_slice(kind: str, fb: FrameBatch, path: Path) -> tuple[float, float, int]:
+    """A one-message-per-frame file (ros2 / json / protobuf); (read_mcap CPU s, mcap CPU s, n)."""
+    import json
+
+    from mcap.writer import Writer
+
+    from jerboa_lab.ingest import mcap_thirdparty as tp
+
+    ids, dl, data = fb.arb_id.tolist(), fb.dlc.tolist(), fb.data
+    if kind == "ros2":
+        schema = ("can_msgs/msg/Frame", "ros2msg", tp.ROS2_FRAME_MSGDEF.encode())
+        enc = "cdr"
+
+        def payload(i: int, t: float) -> bytes:
+            return tp.encode_ros2_frame(t, ids[i], bytes(data[i, : dl[i]]))
+    elif kind == "json":
+        schema, enc = None, "json"
+
+        def payload(i: int, t: float) -> bytes:
+            return json.dumps(
+                {"timestamp": t, "id": ids[i], "data": data[i, : dl[i]].tolist()}
+            ).encode()
+    else:
+        schema, enc = (tp.PROTO_FRAME_NAME, "protobuf", tp.PROTO_FRAME_FDS), "protobuf"
+
+        def payload(i: int, t: float) -> bytes:
+            return tp.encode_protobuf_frame(t, ids[i], bytes(data[i, : dl[i]]))
+
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start("ros2" if kind == "ros2" else "", "bench")
+        sid = w.register_schema(*schema) if schema else 0
+        cid = w.register_channel("/can/rx", enc, sid)
+        for i, t in enumerate(fb.t.tolist()):
+            ns = int(t * 1e9)
+            w.add_message(cid, ns, payload(i, t), ns)
+        w.finish()
+    (n_raw, _), _ = timed(mcap_raw_iteration, path)
+    t_raw = CPU["mcap_raw_iteration"]
+    res, _ = timed(tp.read_mcap, path)
+    t_ours = CPU["read_mcap"]
+    assert len(res.frames) == len(fb) == n_raw, (len(res.frames), len(fb), n_raw)
+    assert np.array_equal(res.frames.data, fb.data) and np.array_equal(res.frames.arb_id, fb.arb_id)
+    return t_ours, t_raw, n_raw
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--seconds", type=float, default=3600.0, help="recording length (1 hour)")
+    ap.add_argument("--naive-seconds", type=float, default=10.0, help="slice for the naive path")
+    ap.add_argument("--ros2-seconds", type=float, default=30.0, help="slice for third-party files")
+    ap.add_argument("--dir", type=Path, default=None, help="where to write (default: a temp dir)")
+    args = ap.parse_args()
+
+    from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_recording
+    from jerboa_lab.model.convert import frames_to_telemetry
+
+    prof = load_profile()
+    work = args.dir or Path(tempfile.mkdtemp(prefix="jerboa-bench-"))
+    work.mkdir(parents=True, exist_ok=True)
+    rec_path = work / "recording.mcap"
+    print("times: wall s [process CPU s]; the machine is shared, CPU time is the one-core figure")
+
+    fb, t_gen = timed(synthetic_bus, prof, args.seconds)
+    n = len(fb)
+    print(f"synthetic bus: {n:,} frames, {args.seconds:.0f} s, {n / args.seconds:,.0f} frames/s")
+
+    def write(fb: FrameBatch) -> None:
+        meta = {"body": "planar", "notes": "benchmark"}
+        with RecordingWriter(rec_path, prof, metadata=meta) as w:
+            step = 5122 * 10  # 10 s batches, as a converter would hand them over
+            for i in range(0, n, step):
+                w.write_frames(fb.take(slice(i, i + step)))
+
+    _, t_write = timed(write, fb)
+    size = rec_path.stat().st_size
+    print(
+        f"write (zstd, 1 s chunks, decoded JSON 50 Hz): {t_write:.1f} [{CPU['write']:.1f}] s, "
+        f"{size / 1e6:.1f} MB = {size / n:.2f} B/frame"
+    )
+    naive_fb = fb.take(slice(0, int(args.naive_seconds * 5122)))
+    ros_fb = fb.take(slice(0, int(args.ros2_seconds * 5122)))
+    del fb
+    gc.collect()
+
+    rec, t_read = timed(read_recording, rec_path)
+    assert len(rec.frames) == n and not rec.problems, rec.problems
+    tel, t_conv = timed(frames_to_telemetry, rec.frames, prof, source=str(rec_path))
+    c_read, c_conv = CPU["read_recording"], CPU["frames_to_telemetry"]
+    tel_mb = tel.nbytes / 1e6
+    print(f"read_recording: {t_read:.2f} [{c_read:.2f}] s = {n / c_read / 1e6:.1f} M frames/CPU-s")
+    print(
+        f"frames_to_telemetry: {t_conv:.2f} [{c_conv:.2f}] s -> {len(tel):,} rows x "
+        f"{len(tel.columns)} columns = {tel_mb:.0f} MB"
+    )
+    c_batch = c_read + c_conv
+    print(
+        f"BATCH read + telemetry: {t_read + t_conv:.2f} [{c_batch:.2f}] s = "
+        f"{n / c_batch / 1e6:.2f} M frames/CPU-s (target <= 4 s for 18M, >= 4.5 M frames/s)"
+    )
+    del rec, tel
+    gc.collect()
+
+    (n_msgs, _), t_mcap = timed(mcap_raw_iteration, rec_path)
+    c_mcap = CPU["mcap_raw_iteration"]
+    print(
+        f"mcap raw iteration, same file: {t_mcap:.2f} [{c_mcap:.2f}] s for {n_msgs:,} messages "
+        f"({n_msgs / c_mcap:,.0f} msg/CPU-s)"
+    )
+
+    per_frame, _ = timed(naive_slice, prof, naive_fb, work / "naive.mcap")
+    c_naive = per_frame * n
+    print(
+        f"naive (1 msg/frame, mcap + cantools), {len(naive_fb):,}-frame slice: "
+        f"{1 / per_frame:,.0f} frames/CPU-s -> {c_naive:.0f} s for the recording; "
+        f"ours is {c_naive / c_batch:.0f}x faster (target >= 10x)"
+    )
+
+    for kind in ("ros2", "json", "protobuf"):
+        t_ours, t_raw, n_raw = third_party_slice(kind, ros_fb, work / f"{kind}.mcap")
+        print(
+            f"third-party {kind} frames, 1 msg/frame, {n_raw:,} messages: read_mcap {t_ours:.3f} "
+            f"CPU-s vs mcap raw iteration {t_raw:.2f} CPU-s = {t_ours / t_raw:.3f}x (target <= 1.5x)"
+        )
+
+    gc.collect()
+    tracemalloc.start()
+    rec = read_recording(rec_path)
+    _, peak_read = tracemalloc.get_traced_memory()
+    tel = frames_to_telemetry(rec.frames, prof)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    fr = rec.frames
+    frames_mb = sum(a.nbytes for a in (fr.t, fr.arb_id, fr.dlc, fr.data, fr.flags)) / 1e6
+    print(
+        f"peak traced memory: read {peak_read / 1e6:.0f} MB (frames {frames_mb:.0f} MB); "
+        f"read + telemetry {peak / 1e6:.0f} MB = {peak / tel.nbytes:.2f}x the telemetry table "
+        f"({tel.nbytes / 1e6:.0f} MB) (target <= 2x)"
+    )
+
+
+if __name__ == "__main__":
+    main()
