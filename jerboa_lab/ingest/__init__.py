@@ -1,1 +1,209 @@
-"""jerboa_lab.ingest (see docs/architecture.md)."""
+"""Ingest: every source of CAN frames (live bus, CAN logs, MCAP) into the telemetry table.
+
+Notebook use::
+
+    import jerboa_lab
+    tel = jerboa_lab.load("run.mcap")          # or .log .asc .blf .trc .csv (.gz)
+    df = tel.to_pandas()
+
+    from jerboa_lab.ingest import read_frames
+    frames, info = read_frames("run.asc")      # raw frames as arrays + channels, problems
+
+Live use (see :class:`jerboa_lab.ingest.livebus.LiveBusSource`)::
+
+    from jerboa_lab.ingest import open_source
+    with open_source("socketcand:127.0.0.1:29536", profile=None) as src:
+        tel = src.telemetry_window(5.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from jerboa_lab.errors import InputFormatError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from jerboa_lab.ingest.sources import Source
+    from jerboa_lab.model.frames import FrameBatch
+    from jerboa_lab.model.telemetry import Telemetry
+
+__all__ = ["ReadInfo", "load", "open_source", "read_frames", "file_kind"]
+
+
+@dataclass
+class ReadInfo:
+    """What a file held besides its frames."""
+
+    path: str
+    format: str  # "mcap", "candump", "asc", "blf", "trc", "csv"
+    channels: list[str] = field(default_factory=list)  # CAN channels (logs) or MCAP topics
+    channel_index: np.ndarray | None = None  # per frame, into ``channels`` (CAN logs)
+    truncated: bool = False
+    recovered: str | None = None  # how much of a truncated/damaged file was read
+    problems: list[str] = field(default_factory=list)
+    metadata: dict[str, Any] = field(default_factory=dict)
+    profile: Any = None  # the profile a recording carries (MCAP attachments), if any
+    raw: Any = None  # the reader's own result (LogInfo or the MCAP reader's result)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "format": self.format,
+            "channels": list(self.channels),
+            "truncated": self.truncated,
+            "recovered": self.recovered,
+            "problems": list(self.problems),
+            "metadata": {k: str(v) for k, v in self.metadata.items()},
+        }
+
+
+def file_kind(path: str | Path) -> str:
+    """'mcap' or 'canlog' by suffix; InputFormatError otherwise."""
+    from jerboa_lab.ingest.canlog import is_can_log
+
+    if Path(path).suffix.lower() == ".mcap":
+        return "mcap"
+    if is_can_log(path):
+        return "canlog"
+    raise InputFormatError(
+        f"{path}: unknown file type {Path(path).suffix or '(no suffix)'}; "
+        "known: .mcap .log .asc .blf .trc .csv (and .gz of the text formats)"
+    )
+
+
+def _read_mcap(path: Path, profile: Any, mapping: Any, progress: bool) -> Any:
+    """Any MCAP (ours, third-party CAN frames, mapped signals) through ``mcapfmt.read_mcap``."""
+    from jerboa_lab.ingest import mcapfmt
+    from jerboa_lab.model.profile import load_profile
+
+    prof = load_profile(profile) if profile is not None else None
+    progress = progress and path.stat().st_size > 20e6  # a bar only where reading takes a while
+    return mcapfmt.read_mcap(path, profile=prof, mapping=mapping, progress=progress)
+
+
+def _flat_metadata(md: Any) -> dict[str, str]:
+    """MCAP metadata records ({record: {key: value}}) as 'record.key' strings, minus bulk keys."""
+    out: dict[str, str] = {}
+    for rec, d in (md or {}).items():
+        if not isinstance(d, dict):
+            out[str(rec)] = str(d)
+            continue
+        for k, v in d.items():
+            if not str(k).startswith("calibration."):
+                out[f"{rec}.{k}"] = str(v)
+    return out
+
+
+def _mcap_profile(res: Any, problems: list[str]) -> Any:
+    """The profile an MCAP carries (our recordings embed DBC + calibration), or None."""
+    p = getattr(res, "profile", None)
+    rec = getattr(res, "recording", None)
+    if p is None and rec is not None:
+        p = rec.profile
+    if callable(p):
+        try:
+            return p()
+        except Exception as e:  # no or damaged embedded profile: the caller uses the default
+            problems.append(f"embedded profile not usable ({e}); using the default profile")
+            return None
+    return p
+
+
+def _mcap_info(path: Path, res: Any, want_profile: bool) -> ReadInfo:
+    topics = list(getattr(res, "topics", None) or [])
+    if not topics:
+        topics = list(getattr(res, "json_topics", None) or [])
+    problems = [str(p) for p in (getattr(res, "problems", None) or [])]
+    total, got = getattr(res, "bytes_total", 0), getattr(res, "bytes_recovered", 0)
+    truncated = bool(getattr(res, "truncated", False))
+    recovered = (
+        f"{got} of {total} bytes ({100.0 * got / total:.1f} %)" if truncated and total else None
+    )
+    return ReadInfo(
+        path=str(path),
+        format="mcap",
+        channels=[str(t) for t in topics],
+        truncated=truncated,
+        recovered=recovered,
+        problems=problems,
+        metadata=_flat_metadata(getattr(res, "metadata", None)),
+        profile=_mcap_profile(res, problems) if want_profile else None,
+        raw=res,
+    )
+
+
+def read_frames(
+    path: str | Path, *, profile: Any = None, progress: bool = False, mapping: Any = None
+) -> tuple[FrameBatch, ReadInfo]:
+    """All raw CAN frames of a file (MCAP or CAN log) and what else it held."""
+    from jerboa_lab.model.frames import FrameBatch
+
+    path = Path(path)
+    if not path.exists():
+        raise InputFormatError(f"{path}: no such file")
+    if file_kind(path) == "mcap":
+        res = _read_mcap(path, profile, mapping, progress)
+        frames = getattr(res, "frames", None)
+        info = _mcap_info(path, res, want_profile=profile is None)
+        return (frames if frames is not None else FrameBatch.empty()), info
+    from jerboa_lab.ingest.canlog import read_log
+
+    frames, li = read_log(path, progress=progress)
+    info = ReadInfo(
+        path=str(path),
+        format=li.format,
+        channels=li.channels,
+        channel_index=li.channel_index,
+        problems=li.problems,
+        raw=li,
+    )
+    return frames, info
+
+
+def load(
+    path: str | Path,
+    *,
+    profile: Any = None,
+    rate_hz: float | None = None,
+    mapping: Any = None,
+    progress: bool = False,
+) -> Telemetry:
+    """The telemetry table of a log: MCAP (ours, ROS 2 CAN frames, or mapped signals) or a CAN log.
+
+    ``profile``: a profile name/path/object; default: the profile the recording carries, else
+    ``jerboa-boom-v1``. ``mapping``: a mapping file for MCAPs that carry decoded signals.
+    """
+    from jerboa_lab.model.convert import frames_to_telemetry
+    from jerboa_lab.model.profile import load_profile
+
+    path = Path(path)
+    frames, info = read_frames(path, profile=profile, progress=progress, mapping=mapping)
+    tel = getattr(info.raw, "telemetry", None) if info.format == "mcap" else None
+    prof = load_profile(profile) if profile is not None else (info.profile or load_profile())
+    if tel is None:
+        if not len(frames) and info.format == "mcap":
+            hint = "" if mapping else " (an MCAP of decoded signals needs --mapping FILE)"
+            raise InputFormatError(f"{path}: no CAN frames found{hint}")
+        tel = frames_to_telemetry(frames, prof, source=str(path), rate_hz=rate_hz)
+    extra = tel.meta.extra
+    extra.setdefault("format", info.format)
+    if info.truncated:
+        extra["truncated"] = True
+    if info.problems:
+        extra.setdefault("problems", list(info.problems))
+    if info.metadata:
+        extra.setdefault("recording_metadata", {k: str(v) for k, v in info.metadata.items()})
+    if info.channels:
+        extra.setdefault("channels", list(info.channels))
+    return tel
+
+
+def open_source(spec: str | Path, **kwargs: Any) -> Source:
+    """A :class:`~jerboa_lab.ingest.sources.Source` for a file or an ``INTERFACE:CHANNEL`` bus."""
+    from jerboa_lab.ingest.sources import open_source as _open
+
+    return _open(spec, **kwargs)

@@ -22,6 +22,7 @@ message. Records are described in the MCAP specification (mcap.dev/spec).
 from __future__ import annotations
 
 import contextlib
+import io
 import mmap
 import os
 import struct
@@ -329,15 +330,9 @@ class McapScan:
             if c.compression == "":
                 out = bytes(raw)
             elif c.compression == "zstd":
-                import zstandard
-
-                out = zstandard.ZstdDecompressor().decompress(
-                    raw, max_output_size=c.uncompressed_size
-                )
+                out = _zstd_bounded(raw, c.uncompressed_size)
             elif c.compression == "lz4":
-                import lz4.frame
-
-                out = lz4.frame.decompress(bytes(raw))
+                out = _lz4_bounded(raw, c.uncompressed_size)
             else:
                 self.problems.append(f"{where}: unsupported compression {c.compression!r}: skipped")
                 return None
@@ -357,6 +352,44 @@ class McapScan:
                 )
                 return None
         return out
+
+
+def _zstd_bounded(raw: memoryview, usize: int) -> bytes:
+    """Decompress one zstd chunk, never producing (or allocating) more than ``usize`` + 1 bytes.
+
+    The chunk header's uncompressed size is not covered by any CRC: a damaged one (say 2^62) must
+    not become an allocation. The frame's own content size, when present, must agree with it.
+    """
+    import zstandard
+
+    fcs = zstandard.frame_content_size(raw)
+    if fcs >= 0:
+        if fcs != usize:
+            raise ValueError(f"zstd frame holds {fcs} bytes, chunk header says {usize}")
+        return zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+    return _read_bounded(zstandard.ZstdDecompressor().stream_reader(bytes(raw)), usize)
+
+
+def _lz4_bounded(raw: memoryview, usize: int) -> bytes:
+    """Decompress one lz4-frame chunk, never producing more than ``usize`` + 1 bytes."""
+    import lz4.frame
+
+    size = lz4.frame.get_frame_info(bytes(raw[:32])).get("content_size", 0)
+    if size and size != usize:
+        raise ValueError(f"lz4 frame holds {size} bytes, chunk header says {usize}")
+    return _read_bounded(lz4.frame.LZ4FrameFile(io.BytesIO(bytes(raw))), usize)
+
+
+def _read_bounded(reader: Any, usize: int) -> bytes:
+    parts: list[bytes] = []
+    got = 0
+    while got <= usize:
+        piece = reader.read(min(usize + 1 - got, 1 << 22))
+        if not piece:
+            break
+        parts.append(piece)
+        got += len(piece)
+    return b"".join(parts)
 
 
 # ------------------------------------------------------------------------------ record walking

@@ -34,7 +34,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from jerboa_lab.errors import InputFormatError
+from jerboa_lab.errors import InputFormatError, TruncatedFileError
 from jerboa_lab.ingest.mcap_recover import (
     _CHUNK_HEAD,
     _MSG,
@@ -78,6 +78,7 @@ BLOCK_MAGIC = b"JFB1"
 _BLOCK_HEAD = struct.Struct("<4sIII")  # magic, n, flags, reserved
 BLOCK_T_DELTA = 1  # flag bit: the time column is delta-coded (uint64, wrapping)
 BYTES_PER_FRAME = 8 + 4 + 1 + 1 + 8
+MAX_RATIO = 64  # compression ratio beyond which a chunk's uncompressed size is not trusted up front
 
 FRAME_BLOCK_DOC = b"""jerboa.CanFrameBlock v1 (little-endian), see docs/recording-format.md
 header: char[4] magic 'JFB1'; uint32 n; uint32 flags (bit0: t delta-coded); uint32 reserved
@@ -844,6 +845,12 @@ def read_recording(
 def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool) -> Recording:
     """The Recording of an already scanned file (shared by read_recording and read_mcap)."""
     if not is_recording(scan):
+        if scan.truncated and not scan.channels:
+            raise TruncatedFileError(
+                f"{scan.source}: truncated MCAP: it ends at byte {scan.bytes_total}, before any "
+                "channel was written; nothing to recover",
+                recovered=0,
+            )
         raise InputFormatError(
             f"{scan.source}: not a Jerboa Lab recording (no {FRAMES_TOPIC} channel of encoding "
             f"{FRAME_BLOCK_ENCODING}); third-party MCAP is read by read_mcap"
@@ -851,9 +858,12 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
     decoded_ids = {c.id for c in scan.channels.values() if c.topic.startswith(DECODED_PREFIX)}
     wanted = set(scan.channels) - decoded_ids
     frame_ids = {c.id for c in scan.channels.values() if c.message_encoding == FRAME_BLOCK_ENCODING}
-    # Upper bound of the frame count from the uncompressed chunk sizes: one allocation, no regrowth.
+    # Frame count bound from the uncompressed chunk sizes: one allocation, usually no regrowth.
+    # Those sizes are not CRC-protected, so each is trusted only up to a plausible compression
+    # ratio (a damaged one claiming 2^62 bytes must not become an allocation): beyond it, the
+    # arrays grow as the chunks actually decode.
     cap = sum(
-        c.uncompressed_size // BYTES_PER_FRAME
+        min(c.uncompressed_size, MAX_RATIO * c.data_len) // BYTES_PER_FRAME
         for c in scan.chunks
         if c.channel_ids is None or c.channel_ids & frame_ids
     ) + sum(
@@ -887,6 +897,9 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
             offs, lens = blk.offset.tolist(), blk.length.tolist()
             for i in frame_rows:
                 try:
+                    need = n + block_count(blk.buf, offs[i], lens[i])
+                    if need > len(out):
+                        out = _grown(out, n, max(need, 2 * len(out)))
                     n += decode_frame_block_into(blk.buf, offs[i], lens[i], out, n)
                 except ValueError as e:
                     rec.problems.append(f"{blk.where}: frame block skipped: {e}")
@@ -895,7 +908,7 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
     finally:
         if bar is not None:
             bar.close()
-    rec.frames = out.take(slice(0, n)) if n < cap else out
+    rec.frames = out.take(slice(0, n)) if n < len(out) else out
     rec.problems[:0] = scan.problems
     rec.truncated = scan.truncated
     rec.bytes_total = scan.bytes_total
@@ -911,6 +924,24 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
     for v in rec.json_topics.values():
         v.sort(key=lambda x: x[0])
     return rec
+
+
+def _grown(out: FrameBatch, n: int, cap: int) -> FrameBatch:
+    """``out`` with room for ``cap`` frames, its first ``n`` rows kept."""
+    new = FrameBatch(
+        np.empty(cap, np.float64),
+        np.empty(cap, np.uint32),
+        np.empty(cap, np.uint8),
+        np.empty((cap, 8), np.uint8),
+        np.empty(cap, np.uint8),
+    )
+    for a, b in zip(
+        (new.t, new.arb_id, new.dlc, new.data, new.flags),
+        (out.t, out.arb_id, out.dlc, out.data, out.flags),
+        strict=True,
+    ):
+        a[:n] = b[:n]
+    return new
 
 
 def _other_message(scan: McapScan, blk: Any, i: int, rec: Recording) -> None:

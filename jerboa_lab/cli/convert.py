@@ -1,0 +1,184 @@
+"""``jerboa-lab convert IN -o OUT``: between CAN logs, our MCAP and telemetry tables."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from jerboa_lab.errors import ConfigError
+
+HELP = "convert logs: CAN logs -> MCAP, MCAP -> candump/asc/blf, telemetry -> csv/parquet/mat"
+DESCRIPTION = """\
+Convert a log; the output format is chosen by the suffix of OUT.
+
+  OUT suffix          what is written
+  .mcap               every CAN frame, in Jerboa Lab's MCAP recording layout (docs/mcap-format.md),
+                      with the profile's DBC and calibration attached
+  .log .asc .blf      every CAN frame as candump -L, Vector ASC or Vector BLF (.log.gz/.asc.gz too)
+  .csv .parquet .mat  the decoded telemetry table (one row per 2 ms sample, SI units in the
+                      column names; .mat for MATLAB via scipy.io.savemat, one variable per column)
+
+IN may be any supported input: MCAP (.mcap), candump -L (.log), Vector (.asc, .blf), PCAN (.trc),
+python-can CSV frames (.csv), gzip'd text logs. Note that .csv means CAN frames as an input and
+a telemetry table as an output.
+
+examples:
+  jerboa-lab convert capture.asc -o capture.mcap            # a lab's old log into our format
+  jerboa-lab convert run.mcap -o run.log                    # for can-utils (canplayer -I run.log)
+  jerboa-lab convert run.mcap -o run.parquet                # telemetry for pandas/duckdb
+  jerboa-lab convert run.mcap -o run.mat                    # telemetry for MATLAB
+  jerboa-lab convert bag.mcap --mapping map.toml -o bag.csv # an MCAP of decoded signals
+"""
+
+FRAME_OUTPUTS = (".log", ".asc", ".blf")
+TABLE_OUTPUTS = (".csv", ".parquet", ".mat")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", metavar="IN", help="input log (.mcap .log .asc .blf .trc .csv, .gz)")
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="output file; suffix picks the format"
+    )
+    p.add_argument(
+        "--profile",
+        help="robot profile name or TOML path (default: the recording's, else jerboa-boom-v1)",
+    )
+    p.add_argument("--mapping", help="mapping file for MCAPs that carry decoded signals")
+    p.add_argument(
+        "--rate-hz",
+        type=float,
+        help="telemetry grid rate for table outputs (default: profile's, 500 Hz)",
+    )
+    p.add_argument(
+        "--channel", help="CAN channel written to candump/ASC/BLF outputs (default can0 / 1)"
+    )
+    p.add_argument("-f", "--force", action="store_true", help="overwrite OUT if it exists")
+
+
+def _out_kind(out: Path) -> str:
+    sfx = [s.lower() for s in out.suffixes]
+    if sfx and sfx[-1] == ".gz":
+        sfx = sfx[:-1]
+    last = sfx[-1] if sfx else ""
+    if last == ".mcap":
+        return "mcap"
+    if last in FRAME_OUTPUTS:
+        return "frames"
+    if last in TABLE_OUTPUTS and out.suffix.lower() != ".gz":
+        return "table"
+    raise ConfigError(
+        f"{out}: cannot tell the output format from {out.suffix or 'no suffix'}; use .mcap, "
+        ".log, .asc, .blf (frames) or .csv, .parquet, .mat (telemetry)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    src, out = Path(args.input), Path(args.output)
+    kind = _out_kind(out)
+    if out.exists() and not args.force:
+        raise ConfigError(f"{out} exists; pass --force to overwrite it")
+    if out.resolve() == src.resolve():
+        raise ConfigError("input and output are the same file")
+    if kind == "table":
+        from jerboa_lab.ingest import load
+
+        tel = load(
+            src, profile=args.profile, rate_hz=args.rate_hz, mapping=args.mapping, progress=True
+        )
+        write_table(tel, out)
+        print(f"{out}: {len(tel)} rows x {len(tel.columns)} columns ({tel.duration_s:.1f} s)")
+        return 0
+    from jerboa_lab.ingest import read_frames
+
+    frames, info = read_frames(src, profile=args.profile, progress=True, mapping=args.mapping)
+    if not len(frames):
+        raise ConfigError(f"{src} holds no CAN frames; convert it to .csv/.parquet/.mat instead")
+    frames = frames.sorted_by_time()
+    if kind == "frames":
+        from jerboa_lab.ingest.canlog import write_log
+
+        ch: Any = args.channel
+        if ch is not None and str(ch).isdigit():
+            ch = int(ch) - 1 if out.suffix.lower() in (".asc", ".blf") else int(ch)
+        n = write_log(out, frames, channel=ch, progress=len(frames) > 200_000)
+    else:
+        n = write_mcap(out, frames, args.profile, info, src)
+    print(f"{out}: {n} frames")
+    for p in info.problems:
+        print(f"note: {p}")
+    return 0
+
+
+def write_mcap(out: Path, frames: Any, profile: Any, info: Any, src: Path) -> int:
+    """Frames into our MCAP layout, in 1 s of frames per write, with a progress bar."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.model.profile import load_profile
+
+    prof = load_profile(profile) if profile is not None else (info.profile or load_profile())
+    md = {k: str(v) for k, v in info.metadata.items()}
+    md.update({"converted_from": str(src), "source_format": info.format})
+    w = RecordingWriter(out, prof, metadata=md)
+    cuts = np.searchsorted(frames.t, np.arange(frames.t[0], frames.t[-1] + 1.0, 1.0)[1:])
+    bounds = [0, *cuts.tolist(), len(frames)]
+    try:
+        with tqdm(
+            delay=1.0,
+            total=len(frames),
+            unit="frame",
+            unit_scale=True,
+            desc=f"writing {out.name}",
+            disable=len(frames) < 200_000,
+        ) as bar:
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+                if b > a:
+                    w.write_frames(frames.take(slice(a, b)))
+                    bar.update(b - a)
+    finally:
+        w.close()
+    return len(frames)
+
+
+def write_table(tel: Any, out: Path) -> None:
+    """Telemetry to CSV, Parquet or MATLAB .mat (metadata as JSON alongside the columns)."""
+    sfx = out.suffix.lower()
+    meta_json = json.dumps(tel.meta.to_dict(), default=str)
+    if sfx == ".csv":
+        from tqdm import tqdm
+
+        df = tel.to_pandas()
+        step = 100_000
+        with (
+            out.open("w", newline="") as fh,
+            tqdm(
+                delay=1.0,
+                total=len(df),
+                unit="row",
+                unit_scale=True,
+                desc=f"writing {out.name}",
+                disable=len(df) < 2 * step,
+            ) as bar,
+        ):
+            for i in range(0, max(len(df), 1), step):
+                df.iloc[i : i + step].to_csv(fh, header=i == 0, float_format="%.9g")
+                bar.update(min(step, len(df) - i))
+        out.with_name(out.name + ".meta.json").write_text(meta_json)
+    elif sfx == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table(dict(tel.columns))
+        table = table.replace_schema_metadata({"jerboa_lab.meta": meta_json})
+        pq.write_table(table, out, compression="zstd")
+    elif sfx == ".mat":
+        from scipy.io import savemat
+
+        cols = {k: v for k, v in tel.columns.items()}
+        cols["meta_json"] = meta_json
+        savemat(out, cols, do_compression=True, long_field_names=True, oned_as="column")
+    else:
+        raise ConfigError(f"{out}: telemetry tables are written as .csv, .parquet or .mat")

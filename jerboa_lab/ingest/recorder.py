@@ -1,0 +1,185 @@
+"""Live frames -> our MCAP recording, on its own thread so that disk never slows the receive path.
+
+:class:`Recorder` takes batches from the live source's pump (:meth:`submit` only appends to a
+queue) and writes them with :class:`jerboa_lab.ingest.mcapfmt.RecordingWriter`. Control frames
+that matter when reading an experiment later — GainSet, GainAck, Arm and EStop, whether sent by
+this host or received — are also written as events with their decoded values, so a tuning session
+reads as a list of changes without decoding the raw frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jerboa_lab.errors import SourceError
+from jerboa_lab.model.frames import AckStatus, FrameBatch, FrameFlags
+
+log = logging.getLogger(__name__)
+
+EVENT_MESSAGES: tuple[str, ...] = ("GainSet", "GainAck", "Arm", "EStop")
+
+
+def control_events(frames: FrameBatch, profile: Any) -> list[tuple[float, str, dict[str, Any]]]:
+    """(t, kind, data) for every GainSet/GainAck/Arm/EStop frame, decoded, in time order."""
+    codec = profile.codec
+    out: list[tuple[float, str, dict[str, Any]]] = []
+    plain = (frames.flags & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) == 0
+    for name in EVENT_MESSAGES:
+        lay = codec.messages.get(name)
+        if lay is None:
+            continue
+        sel = np.flatnonzero((frames.arb_id == lay.frame_id) & plain & (frames.dlc == lay.length))
+        if not len(sel):
+            continue
+        dec = codec.decode(name, frames.data[sel])
+        for j, i in enumerate(sel):
+            data: dict[str, Any] = {k: float(v[j]) for k, v in dec.items()}
+            data["sent_by_host"] = bool(frames.flags[i] & FrameFlags.TX)
+            if "param" in data:
+                g = profile.gain_by_id(int(data["param"]))
+                data["gain"] = g.name if g else None
+            if name == "GainAck":
+                try:
+                    data["status_name"] = AckStatus(int(data["status"])).name.lower()
+                except ValueError:
+                    data["status_name"] = "unknown"
+            out.append((float(frames.t[i]), name, data))
+    out.sort(key=lambda e: e[0])
+    return out
+
+
+class Recorder:
+    """Write submitted frame batches to an MCAP recording on a background thread."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        profile: Any,
+        *,
+        metadata: Mapping[str, Any] | None = None,
+        chunk_s: float = 1.0,
+        max_pending_frames: int = 20_000_000,
+        flush_interval_s: float = 0.05,
+    ):
+        self.path = Path(path)
+        self.profile = profile
+        self.metadata = {k: v for k, v in (metadata or {}).items() if v is not None}
+        self.chunk_s = chunk_s
+        self.max_pending_frames = max_pending_frames
+        self.flush_interval_s = flush_interval_s
+        self._q: deque[FrameBatch | tuple[float, str, dict[str, Any]]] = deque()
+        self._pending = 0
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._writer: Any = None
+        self.frames_written = 0
+        self.events_written = 0
+        self.overflow = 0
+        self.error: str | None = None
+
+    def start(self) -> Recorder:
+        from jerboa_lab.ingest.mcapfmt import RecordingWriter
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._writer = RecordingWriter(
+                self.path, self.profile, metadata=self._str_metadata(), chunk_s=self.chunk_s
+            )
+        except OSError as e:
+            raise SourceError(f"{self.path}: cannot create recording: {e.strerror}") from None
+        self._thread = threading.Thread(target=self._loop, name="jerboa-recorder", daemon=True)
+        self._thread.start()
+        return self
+
+    def _str_metadata(self) -> dict[str, str]:
+        md = {"recorded_at_unix": f"{time.time():.3f}"}
+        md.update({k: str(v) for k, v in self.metadata.items()})
+        return md
+
+    # ------------------------------------------------------------------------------ producer
+    def submit(self, frames: FrameBatch) -> None:
+        """Queue a batch (never blocks). Beyond ``max_pending_frames`` the batch is counted lost."""
+        if not len(frames):
+            return
+        if self._pending + len(frames) > self.max_pending_frames:
+            self.overflow += len(frames)
+            return
+        self._pending += len(frames)
+        self._q.append(frames)
+
+    def event(self, kind: str, data: Mapping[str, Any], t: float | None = None) -> None:
+        """Queue a user event (trial marker, note...)."""
+        self._q.append((time.time() if t is None else float(t), kind, dict(data)))
+        self._wake.set()
+
+    # ------------------------------------------------------------------------------ writer thread
+    def _loop(self) -> None:
+        while True:
+            stopping = self._stop.is_set()
+            self._write_pending()
+            if stopping or self.error:
+                return
+            self._wake.wait(self.flush_interval_s)
+            self._wake.clear()
+
+    def _write_pending(self) -> None:
+        batches: list[FrameBatch] = []
+        events: list[tuple[float, str, dict[str, Any]]] = []
+        while self._q:
+            item = self._q.popleft()
+            if isinstance(item, FrameBatch):
+                batches.append(item)
+                self._pending -= len(item)
+            else:
+                events.append(item)
+        if not batches and not events:
+            return
+        try:
+            if batches:
+                frames = FrameBatch.concat(batches)
+                self._writer.write_frames(frames)
+                self.frames_written += len(frames)
+                events.extend(control_events(frames, self.profile))
+            for t, kind, data in sorted(events, key=lambda e: e[0]):
+                self._writer.write_event(t, kind, data)
+                self.events_written += 1
+        except Exception as e:  # disk full, ...: stop writing, keep the source running
+            self.error = f"{type(e).__name__}: {e}"
+            log.error("recording to %s failed: %s", self.path, e)
+
+    def close(self) -> None:
+        """Write everything queued and finish the file."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._writer is not None:
+            if not self.error:
+                self._write_pending()
+            try:
+                self._writer.close()
+            except Exception as e:
+                self.error = self.error or f"{type(e).__name__}: {e}"
+            self._writer = None
+
+    @property
+    def bytes_written(self) -> int:
+        w = self._writer
+        n = getattr(w, "bytes_written", None) if w is not None else None
+        if isinstance(n, int):
+            return n
+        try:
+            return os.path.getsize(self.path)
+        except OSError:
+            return 0
