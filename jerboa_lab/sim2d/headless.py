@@ -1,0 +1,443 @@
+"""Headless simulation: physics + emulated firmware, tick by tick or as a whole run.
+
+:class:`SimLoop` is the 500 Hz loop the CAN runtime drives (it interleaves received lab frames with
+:meth:`SimLoop.on_frame`); :func:`simulate` runs a whole experiment and returns a :class:`SimRun`
+with the ground truth, the sensors, the commands, the firmware's state and a ground-truth stride
+table in the analysis' column names; :func:`predict_stride` runs one stride from a measured
+touchdown state (the dashboard's overlay).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from jerboa_lab.errors import ConfigError
+from jerboa_lab.model.frames import Body
+from jerboa_lab.model.profile import GAIN_NAMES, Profile, load_profile
+from jerboa_lab.sim2d.firmware import Firmware
+from jerboa_lab.sim2d.model import SENSOR_FIELDS, TRUE_FIELDS, HopperSim, Sensors, TrueState
+from jerboa_lab.sim2d.params import SimParams
+
+FIRMWARE_FIELDS = ("mode", "stride", "armed", "td_angle_rad", "pump_accel_mps2", "target_speed_mps")
+
+
+def sensor_quanta(profile: Profile) -> dict[str, float]:
+    """Resolution of each sensor reading on the bus (the DBC signal scales)."""
+    db = profile.db
+
+    def scale(msg: str, sig: str) -> float:
+        return float(db.get_message_by_name(msg).get_signal_by_name(sig).scale)
+
+    return {
+        "boom_yaw_rad": scale("Boom", "yaw"),
+        "boom_elevation_rad": scale("Boom", "elevation"),
+        "body_pitch_rad": scale("Boom", "pitch"),
+        "motor_pos_rad": scale("MotorStatusHipLeft", "position"),
+        "motor_vel_radps": scale("MotorStatusHipLeft", "velocity"),
+        "motor_current_a": scale("MotorStatusHipLeft", "current"),
+    }
+
+
+def quantise(s: Sensors, quanta: Mapping[str, float]) -> Sensors:
+    """Sensors rounded to the bus resolution (what the firmware would read off its encoders)."""
+    qy, qe, qp = quanta["boom_yaw_rad"], quanta["boom_elevation_rad"], quanta["body_pitch_rad"]
+    qm, qv, qc = quanta["motor_pos_rad"], quanta["motor_vel_radps"], quanta["motor_current_a"]
+    return Sensors(
+        round(s.boom_yaw_rad / qy) * qy,
+        round(s.boom_elevation_rad / qe) * qe,
+        round(s.body_pitch_rad / qp) * qp,
+        np.array([round(v / qm) * qm for v in s.motor_pos_rad.tolist()]),
+        np.array([round(v / qv) * qv for v in s.motor_vel_radps.tolist()]),
+        np.array([round(v / qc) * qc for v in s.motor_current_a.tolist()]),
+    )
+
+
+class SimLoop:
+    """Physics + firmware, one 500 Hz control tick per :meth:`tick`.
+
+    Order within a tick at time t: frames received before t go through :meth:`on_frame` (the caller
+    does that), then :meth:`tick` reads the sensors at t, runs the firmware and steps the physics to
+    t + dt under the new command. The firmware sees sensors quantised to the bus resolution
+    (``quantise=True``); ``tick`` returns the unquantised ones (the CAN layer quantises itself).
+    """
+
+    def __init__(
+        self,
+        profile: Profile | str | None,
+        body: Body | str,
+        *,
+        gains: Mapping[str, float] | None = None,
+        seed: int = 0,
+        initial: TrueState | None = None,
+        armed: bool = True,
+        require_heartbeat: bool = False,
+        quantise: bool = True,
+        **param_overrides: Any,
+    ):
+        self.profile = load_profile(profile)
+        self.body = Body.parse(body)
+        self.params = SimParams.from_profile(self.profile, self.body, **param_overrides)
+        self.sim = HopperSim(self.params, seed=seed, initial=initial, profile=self.profile)
+        self.firmware = Firmware(
+            self.profile,
+            self.body,
+            gains=gains,
+            armed=armed,
+            require_heartbeat=require_heartbeat,
+            control_hz=self.params.control_hz,
+        )
+        self.seed = seed
+        self.dt = 1.0 / self.params.control_hz
+        self._quanta = sensor_quanta(self.profile) if quantise else None
+        self._tick0 = int(round(self.sim.t * self.params.control_hz))
+        self.ticks = 0
+
+    @property
+    def t(self) -> float:
+        """Time of the next tick (s)."""
+        return (self._tick0 + self.ticks) * self.dt
+
+    @property
+    def events(self) -> list[tuple[str, float]]:
+        return self.sim.events
+
+    def on_frame(
+        self, name: str, signals: Mapping[str, float], t: float | None = None
+    ) -> list[tuple[str, dict[str, float]]]:
+        """Deliver a lab frame to the firmware (at time ``t``, default now); returns its answers."""
+        return self.firmware.on_frame(name, signals, self.t if t is None else t)
+
+    def periodic(self) -> list[tuple[str, dict[str, float]]]:
+        """The firmware's own frames due now (ControllerState, ControllerTargets, Health, ...)."""
+        return self.firmware.periodic(self.t)
+
+    def tick(self) -> tuple[TrueState, Sensors, np.ndarray]:
+        """Run one control tick; returns (true state at t, sensors at t, command applied after t)."""
+        t = self.t
+        state = self.sim.state
+        sensors = self.sim.sensors(state)
+        seen = sensors if self._quanta is None else quantise(sensors, self._quanta)
+        cmd = self.firmware.control(t, seen)
+        self.sim.step(self.dt, cmd)
+        self.ticks += 1
+        return state, sensors, cmd
+
+
+# ---------------------------------------------------------------------------------- whole runs
+
+
+@dataclass
+class SimRun:
+    """A headless run: ground truth, sensors, commands and firmware state per 500 Hz tick."""
+
+    params: SimParams
+    gains: dict[str, float]
+    seed: int
+    t: np.ndarray
+    truth: dict[str, np.ndarray]
+    sensors: dict[str, np.ndarray]
+    commands: np.ndarray
+    firmware: dict[str, np.ndarray]
+    events: list[tuple[str, float]]
+    strides: Any = None  # pandas.DataFrame with the STRIDE_COLUMNS
+    label: str = ""
+    fell_at: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_strides(self) -> int:
+        return 0 if self.strides is None else len(self.strides)
+
+    def event_times(self, kind: str) -> np.ndarray:
+        return np.array([t for k, t in self.events if k == kind])
+
+
+def _schedule(
+    gain_schedule: Iterable[tuple[float, str, float]],
+    leap_at: Iterable[float],
+    leap_rad: float,
+    profile: Profile,
+) -> list[tuple[float, int, float]]:
+    items = []
+    for t, name, value in gain_schedule:
+        spec = profile.gains.get(name)
+        if spec is None:
+            raise ConfigError(f"unknown gain {name!r} in gain_schedule")
+        items.append((float(t), spec.id, float(value)))
+    for t in leap_at:
+        items.append((float(t), profile.gains["leap"].id, float(leap_rad)))
+    return sorted(items)
+
+
+def simulate(
+    profile: Profile | str | None,
+    body: Body | str,
+    *,
+    duration_s: float | None = None,
+    n_strides: int | None = None,
+    gains: Mapping[str, float] | None = None,
+    seed: int = 0,
+    initial: TrueState | None = None,
+    gain_schedule: Sequence[tuple[float, str, float]] = (),
+    leap_at: Sequence[float] = (),
+    leap_rad: float = 0.05,
+    stop_on_fall: bool = True,
+    max_duration_s: float = 120.0,
+    progress: bool = False,
+    label: str = "",
+    **param_overrides: Any,
+) -> SimRun:
+    """Run the robot headless for ``duration_s`` or until ``n_strides`` complete strides.
+
+    ``gain_schedule`` items ``(t, gain, value)`` and ``leap_at`` times (a one-shot ``leap`` of
+    ``leap_rad``) go to the firmware as GainSet frames, so they are clamped and acked as on the
+    bus. Without ``initial`` the robot starts at rest 40 mm above touchdown (jittered by ``seed``),
+    moving at ``xdot_star`` unless x is locked. Stops at a fall when ``stop_on_fall``.
+    """
+    if duration_s is None and n_strides is None:
+        raise ConfigError("give duration_s or n_strides")
+    prof = load_profile(profile)
+    bod = Body.parse(body)
+    if initial is None:
+        params = SimParams.from_profile(prof, bod, **param_overrides)
+        start = HopperSim(params, seed=seed, profile=prof).default_initial()
+        g0 = prof.default_gains() | dict(gains or {})
+        if "x" not in params.locks:
+            start.xdot = float(prof.gains["xdot_star"].clamp(g0["xdot_star"])[0])
+        initial = start
+    loop = SimLoop(prof, bod, gains=gains, seed=seed, initial=initial, **param_overrides)
+    gains0 = dict(loop.firmware.gains)
+    sched = _schedule(gain_schedule, leap_at, leap_rad, prof)
+    limit = duration_s if duration_s is not None else max_duration_s
+    n_ticks = int(math.ceil(limit * loop.params.control_hz - 1e-9))
+    fw = loop.firmware
+    truth_rows: list[tuple] = []
+    sens_rows: list[tuple] = []
+    cmds: list[np.ndarray] = []
+    fw_rows: list[tuple] = []
+    gain_rows: list[tuple] = []
+    ts: list[float] = []
+    seq = 0
+    n_td = n_seen = 0
+    fell_at = None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_ticks, unit="tick", desc=f"sim {bod.label}", leave=False)
+    for _ in range(n_ticks):
+        t = loop.t
+        while sched and sched[0][0] <= t + 1e-12:
+            _, pid, value = sched.pop(0)
+            loop.on_frame("GainSet", {"param": pid, "seq": seq % 256, "value": value}, t)
+            seq += 1
+        state, sens, cmd = loop.tick()
+        ts.append(t)
+        truth_rows.append(tuple(getattr(state, f) for f in TRUE_FIELDS))
+        sens_rows.append(
+            (
+                sens.boom_yaw_rad,
+                sens.boom_elevation_rad,
+                sens.body_pitch_rad,
+                sens.motor_pos_rad,
+                sens.motor_vel_radps,
+                sens.motor_current_a,
+            )
+        )
+        cmds.append(cmd)
+        tg = fw.targets
+        fw_rows.append(
+            (
+                int(fw.mode),
+                fw.stride,
+                fw.armed,
+                tg["td_angle_rad"],
+                tg["pump_accel_mps2"],
+                tg["target_speed_mps"],
+            )
+        )
+        gain_rows.append(tuple(fw.gains[g] for g in GAIN_NAMES))
+        if bar is not None and len(ts) % 250 == 0:
+            bar.update(250)
+        if loop.sim.fallen and fell_at is None:
+            fell_at = loop.sim.t
+        if fell_at is not None and stop_on_fall and loop.sim.t > fell_at + 0.05:
+            break
+        if n_strides is not None:
+            events = loop.events
+            while n_seen < len(events):
+                n_td += events[n_seen][0] == "td"
+                n_seen += 1
+            if n_td > n_strides and _ended(loop):
+                break
+    if bar is not None:
+        bar.close()
+    truth = {f: np.array([r[i] for r in truth_rows]) for i, f in enumerate(TRUE_FIELDS)}
+    sensors = {f: np.array([r[i] for r in sens_rows]) for i, f in enumerate(SENSOR_FIELDS)}
+    fwd = {f: np.array([r[i] for r in fw_rows]) for i, f in enumerate(FIRMWARE_FIELDS)}
+    for i, g in enumerate(GAIN_NAMES):
+        fwd[f"gain_{g}"] = np.array([r[i] for r in gain_rows])
+    run = SimRun(
+        params=loop.params,
+        gains=gains0,
+        seed=seed,
+        t=np.array(ts),
+        truth=truth,
+        sensors=sensors,
+        commands=np.array(cmds).reshape(-1, 4),
+        firmware=fwd,
+        events=list(loop.events),
+        label=label or f"sim:{bod.label}:seed{seed}",
+        fell_at=fell_at,
+    )
+    run.strides = stride_table(run, prof)
+    return run
+
+
+def _ended(loop: SimLoop) -> bool:
+    return bool(loop.events) and loop.events[-1][0] in ("td", "slip")
+
+
+def predict_stride(
+    profile: Profile | str | None,
+    state: TrueState,
+    gains: Mapping[str, float] | None,
+    body: Body | str,
+    *,
+    seed: int = 0,
+    **param_overrides: Any,
+) -> SimRun:
+    """One stride headless from a measured touchdown ``state`` (toe placed on the ground)."""
+    td = TrueState(**{**state.__dict__, "in_contact": True})
+    return simulate(
+        profile,
+        body,
+        n_strides=1,
+        gains=gains,
+        seed=seed,
+        initial=td,
+        max_duration_s=2.0,
+        label="prediction",
+        **param_overrides,
+    )
+
+
+# ---------------------------------------------------------------------------------- strides
+
+
+def _interp(run: SimRun, name: str, t: float) -> float:
+    return float(np.interp(t, run.t, run.truth[name]))
+
+
+def _leg_frame(run: SimRun, t: float) -> tuple[float, float, float]:
+    """(w_tan, w_rad, beta): the hip velocity at time t in the leg's polar frame, and the angle."""
+    vx, vz = _interp(run, "xdot", t), _interp(run, "zdot", t)
+    beta = _interp(run, "theta1", t) + _interp(run, "phi1", t)
+    ux, uz = -math.sin(beta), math.cos(beta)  # unit vector toe -> hip
+    return vx * uz - vz * ux, vx * ux + vz * uz, beta
+
+
+def stride_table(run: SimRun, profile: Profile | None = None) -> Any:
+    """Ground-truth stride table (jerboa_lab.model.strides.STRIDE_COLUMNS) from a run."""
+    import pandas as pd
+
+    from jerboa_lab.model.strides import STRIDE_COLUMNS
+
+    prof = load_profile(profile)
+    m2 = run.params.m2
+    rho_l = run.params.leg_length_m
+    tds = [t for k, t in run.events if k == "td"]
+    los = [t for k, t in run.events if k == "lo"]
+    falls = [t for k, t in run.events if k == "fall"]
+    slips = [t for k, t in run.events if k == "slip"]
+    rows = []
+    tail_tau = np.zeros(len(run.t))
+    if len(run.t):
+        stall = run.params.motor_stall_nm
+        dirs = np.array([prof.motors[m].direction for m in ("tail_a", "tail_b")], dtype=float)
+        tail_tau = np.abs((np.clip(run.commands[:, 2:], -stall, stall) * dirs).sum(axis=1))
+    t_end = run.t[-1] + 1.0 / run.params.control_hz if len(run.t) else 0.0
+    for i in range(len(tds) - 1):
+        t_td, t_next = tds[i], tds[i + 1]
+        if t_next > t_end + 1e-9:
+            break
+        lo = [t for t in los if t_td < t < t_next]
+        t_lo = lo[0] if lo else math.nan
+        w_tan, w_rad, beta_td = _leg_frame(run, t_td)
+        if lo:
+            beta_lo = _interp(run, "theta1", t_lo) + _interp(run, "phi1", t_lo)
+            w_rad_lo = _interp(run, "theta2dot", t_lo)  # toe fixed: the hip's radial velocity
+        else:
+            w_rad_lo, beta_lo = math.nan, math.nan
+        a_td = m2 @ np.array([_interp(run, "phi1", t_td), _interp(run, "phi2", t_td)])
+        a_lo = (
+            m2 @ np.array([_interp(run, "phi1", t_lo), _interp(run, "phi2", t_lo)])
+            if lo
+            else np.array([math.nan, math.nan])
+        )
+        flight = (run.t >= (t_lo if lo else t_td)) & (run.t <= t_next)
+        sel = (run.t >= t_td) & (run.t < t_next)
+        apex = float(run.truth["z"][flight].max()) if flight.any() else math.nan
+        x_td, x_next = _interp(run, "x", t_td), _interp(run, "x", t_next)
+        stance_s = t_lo - t_td
+        k_td = int(np.searchsorted(run.t, t_td))
+        k_td = min(k_td, len(run.t) - 1)
+        reasons = []
+        if any(t_td <= t <= t_next for t in falls):
+            reasons.append("fall")
+        if any(t_td <= t <= t_next for t in slips):
+            reasons.append("slip")
+        if sel.any():
+            for g in GAIN_NAMES:
+                col = run.firmware[f"gain_{g}"][sel]
+                if g != "leap" and np.ptp(col) > 0:
+                    reasons.append("gain_change")
+                    break
+            if not run.firmware["armed"][sel].all():
+                reasons.append("disarmed")
+        if not lo:
+            reasons.append("no_liftoff")
+        xdot_td = _interp(run, "xdot", t_td)
+        row = {
+            "file": run.label,
+            "stride": i,
+            "t_td": t_td,
+            "t_lo": t_lo,
+            "t_next_td": t_next,
+            "stance_s": stance_s,
+            "flight_s": t_next - t_lo,
+            "body": run.params.body.label,
+            "beta_td": beta_td,
+            "beta_lo": beta_lo,
+            "gamma": beta_td - beta_lo,
+            "beta_neutral": 0.5 * (beta_td - beta_lo),
+            "beta_neutral_pred": xdot_td * stance_s / (2.0 * rho_l),
+            "beta_cmd": float(run.firmware["td_angle_rad"][max(k_td - 1, 0)]),
+            "xdot_td": xdot_td,
+            "zdot_td": _interp(run, "zdot", t_td),
+            "w_tan": w_tan,
+            "w_rad": w_rad,
+            "w_rad_lo": w_rad_lo,
+            "kappa": -w_rad_lo / w_rad if w_rad != 0 else math.nan,
+            "a1_td": float(a_td[0]),
+            "a2_td": float(a_td[1]),
+            "a1_lo": float(a_lo[0]),
+            "a2_lo": float(a_lo[1]),
+            "apex_z": apex,
+            "speed_mean": (x_next - x_td) / (t_next - t_td),
+            "stride_length": x_next - x_td,
+            "peak_tau_tail": float(tail_tau[sel].max()) if sel.any() else 0.0,
+            "valid": not reasons,
+            "reason": ",".join(reasons),
+            "tail_swing": float(np.ptp(run.truth["phi2"][sel])) if sel.any() else math.nan,
+        }
+        for g in GAIN_NAMES:
+            row[f"gain_{g}"] = float(run.firmware[f"gain_{g}"][k_td])
+        rows.append(row)
+    cols = list(STRIDE_COLUMNS) + ["tail_swing"]
+    return pd.DataFrame(rows, columns=cols)

@@ -1,0 +1,125 @@
+"""Closed-loop behaviour of the simulated robot, scored on the simulator's own ground truth.
+
+These are the issue's "done means" experiments; each runs tens of simulated seconds (slow).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jerboa_lab.model.profile import load_profile
+from jerboa_lab.model.strides import STRIDE_COLUMNS
+from jerboa_lab.sim2d.headless import predict_stride, simulate
+from jerboa_lab.sim2d.model import TrueState
+from jerboa_lab.sim2d.params import SimParams
+
+pytestmark = pytest.mark.slow
+
+PLANAR_GAINS = {"k_t": 5.0, "k_g": 15.0}
+"""The free body pumps much more energy per unit k_t; it needs a gentler pump (see docs/sim2d.md)."""
+
+
+@pytest.fixture(scope="module")
+def profile():
+    return load_profile()
+
+
+def test_point_mass_holds_speed_at_default_gains(profile):
+    target = profile.gains["xdot_star"].default
+    run = simulate(profile, "point-mass", n_strides=32)
+    st = run.strides
+    assert run.fell_at is None and len(st) >= 30
+    assert list(st.columns[: len(STRIDE_COLUMNS)]) == list(STRIDE_COLUMNS)
+    speed = st.speed_mean.to_numpy()[5:]
+    assert np.all(np.abs(speed / target - 1) < 0.10), speed
+
+
+def test_point_mass_second_target_and_retargeting(profile):
+    run = simulate(profile, "point-mass", n_strides=32, gains={"xdot_star": 0.2})
+    st = run.strides
+    assert run.fell_at is None and len(st) >= 30
+    speed = st.speed_mean.to_numpy()[5:]
+    assert np.all(np.abs(speed / 0.2 - 1) < 0.10), speed
+    # changing xdot* on the fly (GainSet) changes the speed accordingly
+    run2 = simulate(profile, "point-mass", duration_s=14.0, gain_schedule=[(5.0, "xdot_star", 0.2)])
+    st2 = run2.strides
+    before = st2.speed_mean[(st2.t_td > 2.0) & (st2.t_td < 5.0)].mean()
+    after = st2.speed_mean[st2.t_td > 9.0].mean()
+    assert run2.fell_at is None
+    assert before == pytest.approx(0.3, rel=0.10) and after == pytest.approx(0.2, rel=0.10)
+
+
+def test_vertical_limit_cycle_and_apex_rises_with_k_t(profile):
+    apexes = []
+    for k_t in (6.0, 7.0, 8.0, 10.0, 12.0):
+        run = simulate(profile, "vertical", n_strides=16, gains={"k_t": k_t})
+        st = run.strides
+        assert run.fell_at is None and len(st) >= 15
+        tail = st.apex_z.to_numpy()[-6:]
+        assert np.ptp(tail) < 0.1 * (tail.mean() - 0.105) + 5e-4  # converged: a limit cycle
+        apexes.append(tail.mean())
+    assert np.all(np.diff(apexes) > 0), apexes
+
+
+def test_lighter_tail_swings_further_hop_height_unchanged(profile):
+    out = {}
+    for m_t in (0.100, 0.150):
+        run = simulate(profile, "vertical", n_strides=14, tail_mass_kg=m_t)
+        st = run.strides.iloc[6:]
+        out[m_t] = (st.tail_swing.mean(), st.apex_z.mean(), run.params.leg_length_m)
+    (swing_l, apex_l, rest), (swing_h, apex_h, _) = out[0.100], out[0.150]
+    assert swing_l > 1.3 * swing_h
+    assert abs(apex_l - apex_h) < 0.10 * apex_h  # apex height of the hip: about 2 % apart
+    # the flight height above touchdown differs more (about 12 %: the lighter tail swings
+    # further, so the pump's 1/cos(xi) correction asks for more torque); see docs/sim2d.md
+    assert abs((apex_l - rest) - (apex_h - rest)) < 0.15 * (apex_h - rest)
+
+
+def test_leap_raises_the_next_apex_and_slows(profile):
+    run = simulate(profile, "point-mass", duration_s=8.0, leap_at=[5.0], leap_rad=0.05)
+    st = run.strides
+    assert run.fell_at is None
+    k = int(np.argmax(st.t_td.to_numpy() > 5.0))  # the first TD after the leap command
+    before = st.iloc[k - 3 : k]
+    leap = st.iloc[k]
+    assert leap.gain_leap == pytest.approx(0.05)
+    assert leap.beta_td > before.beta_td.mean() + 0.03
+    hop_before = before.apex_z.mean() - 0.105
+    assert leap.apex_z - 0.105 >= 1.3 * hop_before
+    assert leap.speed_mean < before.speed_mean.mean()
+    assert st.iloc[k + 1].gain_leap == 0.0  # one shot
+
+
+def test_planar_hops_100_strides(profile):
+    run = simulate(profile, "planar", n_strides=100, gains=PLANAR_GAINS, max_duration_s=40)
+    st = run.strides
+    assert run.fell_at is None and len(st) >= 100
+    target = profile.gains["xdot_star"].default
+    assert st.speed_mean[5:].mean() == pytest.approx(target, rel=0.2)
+    assert np.abs(run.truth["phi1"]).max() < 0.6  # pitch stays bounded
+
+
+def test_planar_with_com_aft_falls(profile):
+    """The robot's CoM 25 mm aft of the hip (the balanced body shifted back) fails within strides."""
+    balanced = SimParams.from_profile(profile, "planar")
+    aft = 0.025 * balanced.total_mass_kg / balanced.chassis_mass_kg
+    com = (balanced.com_offset_m[0] - aft, 0.0)
+    run = simulate(
+        profile, "planar", n_strides=100, gains=PLANAR_GAINS, com_offset_m=com, max_duration_s=40
+    )
+    assert run.params.robot_com_offset_m[0] == pytest.approx(-0.025, abs=1e-4)
+    assert run.fell_at is not None and len(run.strides) < 10
+
+
+def test_predict_stride_from_a_touchdown_state(profile):
+    run = simulate(profile, "point-mass", n_strides=8)
+    st = run.strides
+    row = st.iloc[6]
+    i = int(np.searchsorted(run.t, row.t_td))
+    state = TrueState(**{f: run.truth[f][i] for f in run.truth})
+    pred = predict_stride(profile, state, run.gains, "point-mass")
+    assert len(pred.strides) == 1
+    p = pred.strides.iloc[0]
+    assert p.stance_s == pytest.approx(row.stance_s, rel=0.1)
+    assert p.apex_z == pytest.approx(row.apex_z, abs=0.004)

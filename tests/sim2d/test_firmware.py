@@ -1,0 +1,170 @@
+"""The emulated firmware: GainSet/GainAck, Arm, EStop, heartbeat watchdog, leap, frames."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jerboa_lab.model.frames import ESTOP_MAGIC, AckStatus, Body, Fault, Mode
+from jerboa_lab.model.profile import load_profile
+from jerboa_lab.sim2d.firmware import HEARTBEAT_TIMEOUT_S, Firmware
+from jerboa_lab.sim2d.headless import SimLoop
+
+
+@pytest.fixture(scope="module")
+def profile():
+    return load_profile()
+
+
+def _gain_set(fw: Firmware, name: str, value: float, seq: int = 7, t: float = 0.0):
+    pid = fw.profile.gains[name].id
+    return fw.on_frame("GainSet", {"param": pid, "seq": seq, "value": value}, t)
+
+
+def test_gain_set_applied_and_reported(profile):
+    fw = Firmware(profile, Body.POINT_MASS, armed=True, require_heartbeat=False)
+    spec = profile.gains["k_t"]
+    value = 0.5 * (spec.min + spec.max) + 0.123
+    out = _gain_set(fw, "k_t", value, seq=9)
+    assert [n for n, _ in out] == ["GainAck", "GainReport"]
+    ack = out[0][1]
+    assert ack["status"] == AckStatus.APPLIED and ack["seq"] == 9 and ack["param"] == spec.id
+    assert ack["value"] == pytest.approx(value) and fw.gains["k_t"] == pytest.approx(value)
+    assert out[1][1] == {"param": float(spec.id), "value": pytest.approx(value)}
+
+
+@pytest.mark.parametrize("side", ["above", "below"])
+def test_gain_set_out_of_bounds_is_clamped_and_acked_so(profile, side):
+    fw = Firmware(profile, Body.PLANAR, armed=True, require_heartbeat=False)
+    spec = profile.gains["k_p"]
+    asked = spec.max + 10.0 if side == "above" else spec.min - 10.0
+    bound = spec.max if side == "above" else spec.min
+    ack = _gain_set(fw, "k_p", asked)[0][1]
+    assert ack["status"] == AckStatus.CLAMPED
+    assert ack["value"] == bound and fw.gains["k_p"] == bound
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_gain_set_non_finite_refused(profile, bad):
+    fw = Firmware(profile, Body.PLANAR, armed=True, require_heartbeat=False)
+    before = fw.gains["k"]
+    out = _gain_set(fw, "k", bad)
+    assert len(out) == 1
+    assert out[0][1]["status"] == AckStatus.REJECTED_NOT_FINITE
+    assert out[0][1]["value"] == before and fw.gains["k"] == before
+
+
+def test_gain_set_unknown_param_and_not_armed(profile):
+    fw = Firmware(profile, Body.PLANAR, armed=False, require_heartbeat=False)
+    unused = max(g.id for g in profile.gains.values()) + 1
+    ack = fw.on_frame("GainSet", {"param": unused, "seq": 1, "value": 1.0}, 0.0)[0][1]
+    assert ack["status"] == AckStatus.UNKNOWN_PARAM
+    before = fw.gains["k_t"]
+    ack = _gain_set(fw, "k_t", before + 1.0)[0][1]
+    assert ack["status"] == AckStatus.REJECTED_NOT_ARMED and fw.gains["k_t"] == before
+
+
+def test_estop_zero_torque_within_one_control_period(profile):
+    """EStop between ticks: the very next physics interval runs with zero torque, and stays so."""
+    loop = SimLoop(profile, Body.POINT_MASS, require_heartbeat=False)
+    for _ in range(60):  # drop and land: the controller is pumping
+        loop.tick()
+    while not np.any(loop.sim.applied_motor_torque_nm):
+        loop.tick()
+    assert loop.firmware.torque_enabled
+    t_estop = loop.t
+    loop.on_frame("EStop", {"magic": ESTOP_MAGIC, "reason": 1}, t_estop)
+    assert not np.any(loop.firmware.command)  # at once
+    _, _, cmd = loop.tick()
+    assert loop.sim.t - t_estop <= loop.dt + 1e-12
+    assert not np.any(cmd) and not np.any(loop.sim.applied_motor_torque_nm)
+    assert loop.firmware.mode == Mode.ESTOPPED and not loop.firmware.armed
+    for _ in range(50):
+        _, _, cmd = loop.tick()
+        assert not np.any(cmd)
+    # gains are refused while e-stopped; re-arming clears the stop
+    assert _gain_set(loop.firmware, "k_t", 1.0)[0][1]["status"] == AckStatus.REJECTED_NOT_ARMED
+    loop.on_frame("Arm", {"arm": 1, "seq": 1})
+    loop.tick()
+    assert loop.firmware.armed and loop.firmware.mode in (Mode.STANCE, Mode.FLIGHT)
+
+
+def test_estop_wrong_magic_ignored(profile):
+    fw = Firmware(profile, Body.PLANAR, armed=True, require_heartbeat=False)
+    fw.on_frame("EStop", {"magic": 0x5A, "reason": 0}, 0.0)
+    assert fw.armed and fw.mode != Mode.ESTOPPED
+
+
+def test_heartbeat_watchdog_disarms(profile):
+    loop = SimLoop(profile, Body.VERTICAL, armed=False, require_heartbeat=True)
+    loop.on_frame("Arm", {"arm": 1, "seq": 0})
+    for _ in range(8):  # heartbeats every 0.1 s keep it armed
+        loop.on_frame("LabHeartbeat", {"counter": 0})
+        for _ in range(50):
+            loop.tick()
+    assert loop.firmware.armed
+    last = loop.t
+    loop.on_frame("LabHeartbeat", {"counter": 1})
+    while loop.t < last + HEARTBEAT_TIMEOUT_S + 0.01:
+        loop.tick()
+    fw = loop.firmware
+    assert not fw.armed and fw.mode == Mode.FAULT and fw.faults & Fault.HEARTBEAT_LOST
+    _, _, cmd = loop.tick()
+    assert not np.any(cmd)
+    health = [s for n, s in fw.periodic(loop.t + 1.0) if n == "Health"]
+    assert health and int(health[0]["faults"]) & Fault.HEARTBEAT_LOST
+
+
+def test_disarmed_firmware_commands_nothing(profile):
+    loop = SimLoop(profile, Body.PLANAR, armed=False, require_heartbeat=False)
+    for _ in range(200):
+        _, _, cmd = loop.tick()
+        assert not np.any(cmd)
+    assert loop.firmware.mode == Mode.IDLE
+
+
+def test_periodic_frames_follow_dbc_cycle_times(profile):
+    fw = Firmware(profile, Body.PLANAR, armed=True, require_heartbeat=False)
+    counts: dict[str, int] = {}
+    reported: set[float] = set()
+    for i in range(2000):  # 4 s of 500 Hz ticks
+        for name, sig in fw.periodic(i * 0.002):
+            counts[name] = counts.get(name, 0) + 1
+            if name == "GainReport":
+                reported.add(sig["param"])
+    cycle = {n: profile.db.get_message_by_name(n).cycle_time / 1000.0 for n in counts}
+    for name, n in counts.items():
+        assert n == pytest.approx(4.0 / cycle[name], abs=1), name
+    assert reported == {float(g.id) for g in profile.gains.values()}  # round-robin covers all
+
+
+def test_stance_flight_detection_from_sensors(profile):
+    """The firmware's phase follows the true contact with a few ms of lag, never from physics."""
+    loop = SimLoop(profile, Body.VERTICAL)
+    truth, mode = [], []
+    for _ in range(1000):
+        st, _, _ = loop.tick()
+        truth.append(st.in_contact)
+        mode.append(loop.firmware.mode == Mode.STANCE)
+    truth_a, mode_a = np.array(truth), np.array(mode)
+    assert truth_a.any() and (~truth_a).any()
+    agree = np.mean(truth_a == mode_a)
+    assert agree > 0.9
+    tds = [t for k, t in loop.events if k == "td"]
+    assert loop.firmware.stride == len(tds)
+
+
+def test_standing_robot_holds_its_tail(profile):
+    """Armed but not hopping (no pump): a long stance hands the tail to the shape controller."""
+    from jerboa_lab.sim2d.model import TrueState
+
+    loop = SimLoop(profile, Body.VERTICAL, gains={"k_t": 0.0}, initial=TrueState(z=0.106))
+    phi2 = []
+    for _ in range(1500):  # 3 s
+        st, _, _ = loop.tick()
+        phi2.append(st.phi2)
+    assert loop.firmware.mode == Mode.STANCE
+    # the tail sags at first, then is held (uncontrolled, the 150 g tail swings round its joint)
+    assert np.abs(phi2[-500:]).max() < 0.3
