@@ -1,0 +1,521 @@
+"""``jerboa-lab sim``: the simulated Jerboa, live on a CAN bus or faster than real time to a file."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HELP = "run the simulated Jerboa: on a CAN bus in real time, or to a file"
+
+DESCRIPTION = """\
+Run the simulated Jerboa on a boom: pymunk physics plus the emulated onboard controller (the
+paper's four template controllers), sending every frame of the robot profile at its rate with
+encoder/ADC quantisation, optional sensor noise and optional frame drops.
+
+Two ways to run it:
+
+  live, in real time, on a python-can bus (and/or served over TCP with the socketcand protocol):
+    jerboa-lab sim --body point-mass --can virtual:jerboa
+    jerboa-lab sim --serve 127.0.0.1:29536            # other processes connect with python-can:
+        # can.Bus(interface="socketcand", host="127.0.0.1", port=29536, channel="can0")
+    jerboa-lab sim --serve 127.0.0.1:29536 --armed --no-heartbeat --gain xdot_star=0.8
+  The robot starts disarmed and waits for the lab's Arm frame (--armed starts it armed); while
+  armed it disarms after 0.5 s without a LabHeartbeat unless --no-heartbeat. It obeys GainSet,
+  Arm, EStop and LabHeartbeat from the bus. python-can's virtual bus links buses inside one
+  process only: use --serve to reach the robot from another process. A real interface
+  (socketcan:can0, pcan:...) needs --real-bus: the robot sends MotorCommand frames that real motor
+  drivers on that bus would obey.
+
+  to a file, faster than real time:
+    jerboa-lab sim --body planar --duration 60 -o run.mcap
+    jerboa-lab sim --body point-mass --duration 30 --gain xdot_star=0.8 --noise 2 -o fast.mcap
+    jerboa-lab sim --body vertical --duration 20 --drop-fraction 0.01 -o drops.log
+    jerboa-lab sim --body planar --com-offset -0.01 --duration 30 -o aft.blf
+  The file holds the robot's frames, timestamped as a bus recorder would see them, and, kept
+  apart from them, the ground truth: body, parameters, gains and seed, true touchdown/liftoff
+  times, the true state at every tick and the true per-stride w, kappa and a in the stride-table
+  columns (docs/strides.md), so an analysis can be scored by joining on stride or t_td. Truth
+  times count from the first frame of the file, like the telemetry grid.
+    .mcap   tables /jerboa/tables/sim/strides, /jerboa/tables/sim/state and /jerboa/tables/sim/events
+            (Arrow), JSON topic /sim/config, and the session metadata record.
+    .log .asc .blf   (candump -L, Vector ASC, BLF; written with python-can) with sidecars
+            beside the file: FILE.truth.json (config, metadata, events), FILE.truth.parquet
+            (strides) and FILE.truth_state.parquet (true state per tick).
+"""
+
+DEFAULT_FILE_DURATION_S = 60.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("robot")
+    g.add_argument(
+        "--body",
+        default="point-mass",
+        choices=("vertical", "point-mass", "planar"),
+        help="locked-DOF configuration (default point-mass)",
+    )
+    g.add_argument("--profile", default=None, help="robot profile: built-in name or TOML path")
+    g.add_argument(
+        "--gain",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="controller gain at start, repeatable (k_t, k_p, xdot_star, k, k_g, eps, t_s, leap)",
+    )
+    g.add_argument("--seed", type=int, default=0, help="random seed (start state, noise, drops)")
+    g.add_argument("--tail-mass", type=float, default=None, metavar="KG", help="tail mass (kg)")
+    g.add_argument(
+        "--com-offset",
+        default=None,
+        metavar="FWD[,UP]",
+        help="body CoM relative to the hip, metres, body frame; aft is negative (e.g. -0.01)",
+    )
+    b = p.add_argument_group("bus")
+    b.add_argument(
+        "--noise",
+        type=float,
+        default=1.0,
+        metavar="SCALE",
+        help="sensor noise as a multiple of the default per-signal std (0 = none; default 1)",
+    )
+    b.add_argument(
+        "--drop-fraction",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="fraction of frames dropped at random, 0 <= F < 1 (default 0)",
+    )
+    live = p.add_argument_group("live")
+    live.add_argument("--can", default=None, metavar="INTERFACE:CHANNEL", help="python-can bus")
+    live.add_argument("--bitrate", type=int, default=None, help="bitrate for a real interface")
+    live.add_argument(
+        "--serve",
+        default=None,
+        metavar="HOST:PORT",
+        help="also serve the bus over TCP with the socketcand protocol (e.g. 127.0.0.1:29536)",
+    )
+    live.add_argument("--armed", action="store_true", help="start armed (default: wait for Arm)")
+    live.add_argument(
+        "--no-heartbeat", action="store_true", help="do not disarm when lab heartbeats stop"
+    )
+    live.add_argument(
+        "--real-bus",
+        action="store_true",
+        help="allow a real CAN interface (the robot's MotorCommand frames reach real drivers)",
+    )
+    live.add_argument(
+        "--serve-remote",
+        action="store_true",
+        help="allow --serve on a non-loopback address (anyone reaching it can arm the robot)",
+    )
+    f = p.add_argument_group("file")
+    f.add_argument("-o", "--output", default=None, metavar="FILE", help=".mcap, .log, .asc, .blf")
+    f.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"seconds to simulate (file default {DEFAULT_FILE_DURATION_S:g}; live: until Ctrl-C)",
+    )
+    f.add_argument(
+        "--start-time",
+        type=float,
+        default=None,
+        metavar="UNIX_S",
+        help="absolute time of the first tick in the file (default now; fix it for identical files)",
+    )
+    f.add_argument(
+        "--keep-going", action="store_true", help="keep simulating after a fall (default: stop)"
+    )
+
+
+# ----------------------------------------------------------------------------------- parsing
+
+
+def parse_gains(items: list[str], profile: Any) -> dict[str, float]:
+    """``NAME=VALUE`` items -> gains, checked against the profile (name, finite, bounds)."""
+    from jerboa_lab.errors import ConfigError
+
+    gains: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ConfigError(f"--gain {item!r}: write NAME=VALUE, e.g. --gain k_t=6")
+        spec = profile.gains.get(name)
+        if spec is None:
+            raise ConfigError(f"--gain {name}: unknown gain; known: {', '.join(profile.gains)}")
+        try:
+            v = float(value)
+        except ValueError:
+            raise ConfigError(f"--gain {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"--gain {name}: must be finite, got {value}")
+        clamped, was = spec.clamp(v)
+        if was:
+            print(
+                f"jerboa-lab: warning: --gain {name}={v:g} outside [{spec.min:g}, {spec.max:g}] "
+                f"{spec.unit}; clamped to {clamped:g} as the controller would",
+                file=sys.stderr,
+            )
+        gains[name] = clamped
+    return gains
+
+
+def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """--tail-mass / --com-offset -> SimParams overrides."""
+    from jerboa_lab.errors import ConfigError
+
+    out: dict[str, Any] = {}
+    if args.tail_mass is not None:
+        if not (math.isfinite(args.tail_mass) and args.tail_mass > 0):
+            raise ConfigError(f"--tail-mass must be a positive mass in kg, got {args.tail_mass}")
+        out["tail_mass_kg"] = float(args.tail_mass)
+    if args.com_offset is not None:
+        try:
+            parts = [float(v) for v in str(args.com_offset).split(",")]
+        except ValueError:
+            raise ConfigError(
+                f"--com-offset {args.com_offset!r}: write FWD or FWD,UP in metres"
+            ) from None
+        if len(parts) not in (1, 2) or not all(math.isfinite(v) and abs(v) < 0.5 for v in parts):
+            raise ConfigError(f"--com-offset {args.com_offset!r}: one or two offsets under 0.5 m")
+        out["com_offset_m"] = (parts[0], parts[1] if len(parts) == 2 else 0.0)
+    return out
+
+
+def bus_options(args: argparse.Namespace) -> Any:
+    from jerboa_lab.errors import ConfigError
+    from jerboa_lab.sim2d.canbus import BusOptions, SensorNoise
+
+    if not (math.isfinite(args.noise) and args.noise >= 0):
+        raise ConfigError(f"--noise must be a scale >= 0, got {args.noise}")
+    if not 0.0 <= args.drop_fraction < 1.0:
+        raise ConfigError(f"--drop-fraction must be in [0, 1), got {args.drop_fraction}")
+    return BusOptions(
+        noise=SensorNoise().scaled(args.noise), drop_fraction=args.drop_fraction, seed=args.seed
+    )
+
+
+# ----------------------------------------------------------------------------------- run
+
+
+def run(args: argparse.Namespace) -> int:
+    from jerboa_lab.errors import ConfigError
+    from jerboa_lab.model.profile import load_profile
+
+    profile = load_profile(args.profile)
+    gains = parse_gains(args.gain, profile)
+    overrides = parse_overrides(args)
+    options = bus_options(args)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.output:
+        if args.can or args.serve:
+            raise ConfigError(
+                "-o runs faster than real time; it cannot be combined with --can/--serve"
+            )
+        return run_to_file(args, profile, gains, overrides, options)
+    if not args.can and not args.serve:
+        raise ConfigError(
+            "nothing to do: give --can INTERFACE:CHANNEL, --serve HOST:PORT or -o FILE "
+            "(see jerboa-lab sim --help)"
+        )
+    return run_live(args, profile, gains, overrides, options)
+
+
+def run_live(
+    args: argparse.Namespace, profile: Any, gains: dict, overrides: dict, options: Any
+) -> int:
+    from jerboa_lab.sim2d.robot import SimulatedRobot, parse_host_port
+    from jerboa_lab.sim2d.socketcand import DEFAULT_PORT
+
+    serve = parse_host_port(args.serve, DEFAULT_PORT) if args.serve else None
+    robot = SimulatedRobot(
+        profile,
+        args.body,
+        args.can,
+        gains=gains,
+        seed=args.seed,
+        options=options,
+        bitrate=args.bitrate,
+        armed=args.armed,
+        require_heartbeat=not args.no_heartbeat,
+        serve=serve,
+        allow_remote_serve=args.serve_remote,
+        allow_hardware=args.real_bus,
+        sim_overrides=overrides,
+    )
+    robot.start()
+    where = []
+    if args.can:
+        where.append(f"bus {args.can}")
+    if robot.server is not None:
+        h, p = robot.server.address
+        where.append(f"socketcand {h}:{p} (channel can0)")
+    print(
+        f"jerboa-lab: simulated {args.body} robot on {' and '.join(where)}; "
+        f"{'armed' if args.armed else 'waiting for Arm'}; Ctrl-C to stop",
+        file=sys.stderr,
+    )
+    t_end = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while t_end is None or time.monotonic() < t_end:
+            step = 1.0 if t_end is None else max(0.0, min(1.0, t_end - time.monotonic()))
+            robot.wait(step)
+            if not robot.running:
+                break
+            if sys.stderr.isatty():
+                fw, st = robot.firmware, robot.stats
+                clients = robot.server.client_count if robot.server is not None else 0
+                print(
+                    f"\r t={robot.loop.t:7.1f} s  mode={fw.mode.name.lower():9s} "
+                    f"stride={fw.stride:5d}  frames={st.frames_sent:9d}  clients={clients} ",
+                    end="",
+                    file=sys.stderr,
+                )
+    except KeyboardInterrupt:
+        pass
+    finally:
+        robot.stop()
+        if sys.stderr.isatty():
+            print(file=sys.stderr)
+    st = robot.stats
+    print(
+        f"jerboa-lab: stopped after {st.ticks * robot.dt:.2f} s: {st.frames_sent} frames sent, "
+        f"{st.lab_frames} lab frames handled; {st.late_ticks} ticks over 2 ms late "
+        f"(max lag {st.max_lag_s * 1000:.0f} ms: the machine was busy; the robot catches up)",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def run_to_file(
+    args: argparse.Namespace, profile: Any, gains: dict, overrides: dict, options: Any
+) -> int:
+    from jerboa_lab.errors import ConfigError
+
+    out = Path(args.output)
+    suffix = (
+        "".join(out.suffixes[-2:]).lower() if out.suffix.lower() == ".gz" else out.suffix.lower()
+    )
+    if suffix not in (".mcap", ".log", ".asc", ".blf", ".log.gz", ".asc.gz"):
+        raise ConfigError(f"-o {out}: unknown output type; use .mcap, .log, .asc or .blf")
+    if not out.parent.exists():
+        raise ConfigError(f"-o {out}: folder {out.parent} does not exist")
+    duration = args.duration if args.duration is not None else DEFAULT_FILE_DURATION_S
+    t0_unix = args.start_time if args.start_time is not None else round(time.time(), 6)
+    sim_file = simulate_to_file(
+        out,
+        profile,
+        args.body,
+        duration_s=duration,
+        gains=gains,
+        seed=args.seed,
+        options=options,
+        overrides=overrides,
+        t0_unix=t0_unix,
+        stop_on_fall=not args.keep_going,
+        progress=True,
+    )
+    fell = sim_file["fell_at_s"]
+    print(
+        f"jerboa-lab: wrote {out}: {sim_file['duration_s']:.1f} s of {args.body}, "
+        f"{sim_file['frames']} frames, {sim_file['strides']} strides"
+        + (f"; fell at {fell:.2f} s" if fell is not None else "")
+        + f" ({sim_file['rtf']:.0f}x real time)",
+        file=sys.stderr,
+    )
+    return 0
+
+
+# ----------------------------------------------------------------------------------- files
+
+
+def simulate_to_file(
+    out: Path,
+    profile: Any,
+    body: str,
+    *,
+    duration_s: float,
+    gains: dict[str, float],
+    seed: int,
+    options: Any,
+    overrides: dict[str, Any],
+    t0_unix: float,
+    stop_on_fall: bool = True,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run headless, make the frames, write them and the ground truth. Returns a summary."""
+    import numpy as np
+
+    from jerboa_lab.model.profile import GAIN_NAMES
+    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock
+    from jerboa_lab.sim2d.headless import simulate
+
+    wall0 = time.perf_counter()
+    run = simulate(
+        profile,
+        body,
+        duration_s=duration_s,
+        gains=gains,
+        seed=seed,
+        stop_on_fall=stop_on_fall,
+        progress=progress,
+        label=out.name,
+        **overrides,
+    )
+    gen = FrameGenerator(profile, body, options=options, t0_unix=t0_unix)
+    gain_arrays = {g: run.firmware[f"gain_{g}"] for g in GAIN_NAMES if f"gain_{g}" in run.firmware}
+    frames = gen.frames(TickBlock.from_simrun(run), gains=gain_arrays)
+    log_start = float(frames.t[0]) if len(frames) else t0_unix
+    shift = log_start - t0_unix  # truth times count from the first frame, like telemetry
+    truth = ground_truth(run, shift)
+    sim_duration = float(len(run.t) / run.params.control_hz)
+    meta = {
+        "source": "jerboa-lab sim",
+        "body": run.params.body.label,
+        "seed": str(seed),
+        "tail_mass_kg": repr(run.params.tail_mass_kg),
+        "com_offset_m": json.dumps(list(run.params.com_offset_m)),
+        "gains": json.dumps(run.gains),
+        "sim_params": json.dumps(run.params.to_dict()),
+        "duration_s": repr(sim_duration),
+        "noise": json.dumps(options.noise.__dict__),
+        "drop_fraction": repr(options.drop_fraction),
+        "t0_unix": repr(t0_unix),
+        "truth_time_origin_unix": repr(log_start),
+        "fell_at_s": "" if run.fell_at is None else repr(run.fell_at - shift),
+        "n_strides": str(run.n_strides),
+        "frames_sent": str(sum(gen.sent_per_id.values())),
+        "frames_dropped": str(sum(gen.dropped_per_id.values())),
+    }
+    if out.suffix.lower() == ".mcap":
+        _write_mcap(out, profile, frames, meta, truth, progress)
+    else:
+        _write_canlog(out, frames, meta, truth, progress)
+    elapsed = time.perf_counter() - wall0
+    return {
+        "frames": len(frames),
+        "strides": run.n_strides,
+        "duration_s": sim_duration,
+        "fell_at_s": None if run.fell_at is None else run.fell_at - shift,
+        "rtf": sim_duration / elapsed if elapsed > 0 else float("inf"),
+        "elapsed_s": elapsed,
+        "events": np.array([t for _, t in run.events]),
+    }
+
+
+def ground_truth(run: Any, shift: float) -> dict[str, Any]:
+    """Truth tables (pandas) with times counted from the file's first frame."""
+    import pandas as pd
+
+    state = pd.DataFrame({"t_s": run.t - shift, **{k: v for k, v in run.truth.items()}})
+    events = pd.DataFrame(
+        {"kind": [k for k, _ in run.events], "t_s": [t - shift for _, t in run.events]}
+    )
+    strides = run.strides.copy() if run.strides is not None else pd.DataFrame()
+    for col in ("t_td", "t_lo", "t_next_td"):
+        if col in strides:
+            strides[col] = strides[col] - shift
+    return {"state": state, "events": events, "strides": strides}
+
+
+def _write_mcap(
+    out: Path, profile: Any, frames: Any, meta: dict, truth: dict, progress: bool
+) -> None:
+    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=len(frames),
+            unit="frame",
+            unit_scale=True,
+            desc=f"writing {out.name}",
+            leave=False,
+        )
+    with RecordingWriter(out, profile, metadata=meta) as w:
+        step = 100_000
+        for i in range(0, len(frames), step):
+            w.write_frames(frames.take(slice(i, i + step)))
+            if bar is not None:
+                bar.update(min(step, len(frames) - i))
+        t0 = float(frames.t[0]) if len(frames) else 0.0
+        w.write_json("/sim/config", t0, {k: _maybe_json(v) for k, v in meta.items()})
+        w.write_table("sim/strides", truth["strides"])
+        w.write_table("sim/state", truth["state"])
+        w.write_table("sim/events", truth["events"])
+    if bar is not None:
+        bar.close()
+
+
+def _write_canlog(out: Path, frames: Any, meta: dict, truth: dict, progress: bool) -> None:
+    from jerboa_lab.ingest.canlog import write_log
+
+    write_log(out, frames, progress=progress)
+    side = {
+        "format": "jerboa-lab sim ground truth v1",
+        "frames_file": out.name,
+        "metadata": {k: _maybe_json(v) for k, v in meta.items()},
+        "events": [
+            {"kind": k, "t_s": float(t)}
+            for k, t in zip(truth["events"]["kind"], truth["events"]["t_s"], strict=True)
+        ],
+        "strides_file": out.name + ".truth.parquet",
+        "state_file": out.name + ".truth_state.parquet",
+    }
+    Path(str(out) + ".truth.json").write_text(json.dumps(side, indent=1), encoding="utf-8")
+    truth["strides"].to_parquet(str(out) + ".truth.parquet", index=False)
+    truth["state"].to_parquet(str(out) + ".truth_state.parquet", index=False)
+
+
+def _maybe_json(v: str) -> Any:
+    try:
+        return json.loads(v)
+    except (TypeError, ValueError):
+        return v
+
+
+def load_ground_truth(path: str | Path) -> dict[str, Any]:
+    """The ground truth ``jerboa-lab sim -o PATH`` wrote, from an MCAP or a CAN log's sidecars.
+
+    Returns ``{"strides", "state", "events"}`` (pandas DataFrames; times in s from the file's
+    first frame) and ``"metadata"`` (body, seed, gains, sim_params, ... decoded from JSON).
+    """
+    import pandas as pd
+
+    from jerboa_lab.errors import InputFormatError
+
+    p = Path(path)
+    if p.suffix.lower() == ".mcap":
+        from jerboa_lab.ingest.mcapfmt import read_recording
+
+        rec = read_recording(p)
+        missing = [k for k in ("sim/strides", "sim/state", "sim/events") if k not in rec.tables]
+        if missing:
+            raise InputFormatError(f"{p}: no simulator ground truth ({', '.join(missing)} missing)")
+        return {
+            "strides": rec.tables["sim/strides"],
+            "state": rec.tables["sim/state"],
+            "events": rec.tables["sim/events"],
+            "metadata": {k: _maybe_json(v) for k, v in rec.session.items()},
+        }
+    side = Path(str(p) + ".truth.json")
+    if not side.exists():
+        raise InputFormatError(f"{p}: no ground-truth sidecar {side.name} beside it")
+    doc = json.loads(side.read_text(encoding="utf-8"))
+    events = pd.DataFrame(doc.get("events", []), columns=["kind", "t_s"])
+    return {
+        "strides": pd.read_parquet(p.parent / doc["strides_file"]),
+        "state": pd.read_parquet(p.parent / doc["state_file"]),
+        "events": events,
+        "metadata": doc.get("metadata", {}),
+    }
