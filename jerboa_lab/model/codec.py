@@ -250,7 +250,8 @@ class Codec:
                 wrong[lay.frame_id] = nbad
                 sel &= ~bad
             idx = np.flatnonzero(sel)
-            by_name[lay.name] = (frames.t[idx], frames.data[idx])
+            if idx.size:  # only messages with decodable frames
+                by_name[lay.name] = (frames.t[idx], frames.data[idx])
         unk_mask = ~known & ((fl & (FrameFlags.ERROR | FrameFlags.REMOTE)) == 0)
         unknown: dict[int, int] = {}
         if unk_mask.any():

@@ -12,13 +12,20 @@ Method (documented in docs/telemetry.md):
    that group bracketing t_k; discrete signals (mode, body, stride, armed, faults, targets, gains,
    battery) hold the previous frame's value.
 5. Validity: a grid sample is valid for a group when its bracketing frames are at most
-   ``max(gap_threshold_s, 2.5 * nominal period)`` apart. Samples in a gap are invalid and NaN; an
-   isolated dropped frame (one missing 2 ms frame) leaves a 4 ms span: interpolated and counted.
+   ``max(gap_threshold_s, 2.5 * nominal period)`` apart, or a frame is at the sample (held
+   groups also up to that threshold after their last frame). Samples in a gap are invalid and
+   NaN; an isolated dropped frame (one missing 2 ms frame) leaves a 4 ms span: interpolated and
+   counted.
 6. Velocities of boom-derived signals (x, z, phi1) are Savitzky-Golay derivatives (window 11
    samples = 22 ms at 500 Hz, cubic) computed separately on each contiguous valid run: never across
    a gap. Joint velocities are the motors' own measured velocities.
 7. Drops per message from rolling uint8 counters, disambiguated with timestamps (counters alias
-   after 256 periods): n = dc + 256 * round((dt / period - dc) / 256) frames elapsed.
+   after 256 periods): n = dc + 256 * round((dt / period - dc) / 256) frames elapsed. n = 0 is a
+   duplicate when the timestamps are within half a period, else a stuck counter
+   (``meta.extra["counter_stuck"]``). When timestamps went backwards (frames re-sorted,
+   ``meta.extra["timestamps_out_of_order"]``), drops are the fewer of time and receive order.
+8. Frames with NaN/inf timestamps are dropped (``meta.extra["nonfinite_timestamps"]``); NaN/inf
+   gain values are never "in force" (``meta.extra["nonfinite_gain_values"]``).
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jerboa_lab.model.codec import SplitFrames
-from jerboa_lab.model.frames import FrameBatch
+from jerboa_lab.model.frames import FrameBatch, FrameFlags
 from jerboa_lab.model.profile import GAIN_NAMES, MOTORS, Profile, motor_message
 from jerboa_lab.model.telemetry import COLUMNS, Telemetry, TelemetryMeta, empty_column
 
@@ -60,6 +67,24 @@ def unwrap_counts(raw: np.ndarray, modulus: int, hint: float | None = None) -> n
     return out.astype(np.float64)
 
 
+def unwrap_at(
+    raw: np.ndarray, modulus: int, t: np.ndarray, hint: float | tuple[float, float] | None
+) -> np.ndarray:
+    """Unwrap counts; a ``(t, value)`` hint pins the turn at the frame of time ``t`` (an earlier
+    call's last frame, re-read now), so the turn is right however far back this call starts.
+    A bare float hint applies to the first frame (see :func:`unwrap_counts`)."""
+    if not isinstance(hint, tuple):
+        return unwrap_counts(raw, modulus, hint)
+    t_h, v_h = hint
+    out = unwrap_counts(raw, modulus)
+    if len(out):
+        i = int(np.argmin(np.abs(t - t_h)))
+        if abs(t[i] - t_h) > 1e-6:  # that frame is not in this call: fall back to the first
+            return unwrap_counts(raw, modulus, v_h)
+        out += modulus * np.round((v_h - out[i]) / modulus)
+    return out
+
+
 def frames_elapsed(t: np.ndarray, counter: np.ndarray, period_s: float) -> np.ndarray:
     """Frames elapsed between consecutive frames (1 = none dropped, 0 = duplicate)."""
     if len(t) < 2:
@@ -76,28 +101,37 @@ class _Bracket:
     j: np.ndarray  # index of the frame at or before t_k (clipped)
     valid: np.ndarray  # bracketing frames within the gap threshold
     bridged: np.ndarray  # valid, but across at least one missing frame
+    snap: np.ndarray  # valid only because a frame is at t_k (a gap follows): take its value
 
 
-def _bracket(tf: np.ndarray, tg: np.ndarray, thr: float, period: float | None) -> _Bracket:
+def _bracket(
+    tf: np.ndarray, tg: np.ndarray, thr: float, period: float | None, hold: bool = False
+) -> _Bracket:
+    """Bracketing frames of each grid time. After a group's last frame nothing can be
+    interpolated, but a ``hold`` signal stays valid for ``thr``: it is not in a gap (yet)."""
     n = len(tf)
     if n == 0:
         z = np.zeros(len(tg), bool)
-        return _Bracket(np.zeros(len(tg), np.int64), z, z.copy())
+        return _Bracket(np.zeros(len(tg), np.int64), z, z.copy(), z.copy())
     eps = 1e-6  # a frame within 1 us of a grid time counts as at that time
     right = np.searchsorted(tf, tg + eps, side="right")
     prev = np.clip(right - 1, 0, n - 1)
     nxt = np.clip(right, 0, n - 1)
     span = tf[nxt] - tf[prev]
     at_last = right == n
-    valid = (right >= 1) & np.where(at_last, tg - tf[n - 1] <= eps, span <= thr)
-    bridged = valid & ~at_last & (span > 1.5 * period) if period else np.zeros(len(tg), bool)
-    return _Bracket(prev, valid, bridged)
+    at_frame = np.abs(tg - tf[prev]) <= eps  # a frame is here: valid even if a gap follows
+    inside = ~at_last & (span <= thr)
+    tail = at_last & (tg - tf[n - 1] <= thr) if hold else np.zeros(len(tg), bool)
+    valid = (right >= 1) & (at_frame | inside | tail)
+    bridged = inside & (right >= 1) & (span > 1.5 * period) if period else np.zeros(len(tg), bool)
+    return _Bracket(prev, valid, bridged, valid & ~inside & ~tail)
 
 
 def _interp(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, br: _Bracket) -> np.ndarray:
     if len(tf) == 0:
         return np.full(len(tg), np.nan)
     out = np.interp(tg, tf, vf)
+    out[br.snap] = vf[br.j[br.snap]]  # not a fraction of whatever follows the gap
     out[~br.valid] = np.nan
     return out
 
@@ -106,7 +140,7 @@ def _hold(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, fill: float = np.nan) 
     """Previous value (sample-and-hold); ``fill`` before the first frame."""
     if len(tf) == 0:
         return np.full(len(tg), fill)
-    j = np.searchsorted(tf, tg, side="right") - 1
+    j = np.searchsorted(tf, tg + 1e-6, side="right") - 1  # a frame within 1 us counts as at t
     out = np.asarray(vf, np.float64)[np.clip(j, 0, None)]
     out[j < 0] = fill
     return out
@@ -156,22 +190,32 @@ def frames_to_telemetry(
 
     ``t0_unix`` fixes the grid origin (default: the first frame); ``t_end_unix`` its end
     (default: the last frame); ``grid_start`` skips the first grid indices (live appends).
-    ``unwrap_hints`` ("Boom.yaw", "<Message>.position" -> previous
-    unwrapped raw count) keeps modular signals continuous across incremental calls; the values
-    used are returned in ``meta.extra["unwrap_last"]``.
+    ``unwrap_hints`` ("Boom.yaw", "<Message>.position", "ControllerState.stride" -> previous
+    unwrapped raw count, or ``(t_unix, count)`` of one frame) keeps modular signals continuous
+    across incremental calls; each last frame's ``(t_unix, count)`` is returned in
+    ``meta.extra["unwrap_last"]``.
     """
     codec = profile.codec
     split = codec.split(frames) if isinstance(frames, FrameBatch) else frames
     rate = float(rate_hz or profile.bus.telemetry_rate_hz)
     dt = 1.0 / rate
     msgs: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
+    received: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # (t, counter) in receive order
     times_backwards = 0
+    bad_time: dict[str, int] = {}
     for name, (tf, data) in split.by_name.items():
+        finite = np.isfinite(tf)
+        if not finite.all():  # a NaN/inf timestamp places a frame nowhere: count, never decode
+            bad_time[name] = int(np.count_nonzero(~finite))
+            tf, data = tf[finite], data[finite]
+        raw = codec.decode_raw(name, data)
         if len(tf) > 1 and np.any(np.diff(tf) < 0):
             times_backwards += int(np.count_nonzero(np.diff(tf) < 0))
+            if "counter" in raw:
+                received[name] = (tf, raw["counter"])
             order = np.argsort(tf, kind="stable")
-            tf, data = tf[order], data[order]
-        msgs[name] = (tf, codec.decode_raw(name, data))
+            tf, raw = tf[order], {k: v[order] for k, v in raw.items()}
+        msgs[name] = (tf, raw)
 
     all_t = [m[0] for m in msgs.values() if len(m[0])]
     meta = TelemetryMeta(
@@ -185,6 +229,10 @@ def frames_to_telemetry(
     )
     if times_backwards:
         meta.extra["timestamps_out_of_order"] = times_backwards
+    if bad_time:
+        meta.extra["nonfinite_timestamps"] = bad_time
+    if split.remote_frames:
+        meta.extra["remote_frames"] = split.remote_frames
     if not all_t:
         meta.t0_unix = float(t0_unix or 0.0)
         return Telemetry.empty(meta)
@@ -207,16 +255,27 @@ def frames_to_telemetry(
         p = period(name)
         return max(profile.bus.gap_threshold_s, 2.5 * p) if p else profile.bus.gap_threshold_s
 
-    def account(name: str, group: str, tf: np.ndarray, raw: dict[str, np.ndarray]) -> _Bracket:
+    def account(
+        name: str, group: str, tf: np.ndarray, raw: dict[str, np.ndarray], hold: bool = False
+    ) -> _Bracket:
         meta.frame_counts[name] = len(tf)
         p = period(name)
         if p and "counter" in raw and len(tf) > 1:
             el = frames_elapsed(tf, raw["counter"], p)
-            meta.dropped_frames[name] = int(np.clip(el - 1, 0, None).sum())
-            dup = int(np.count_nonzero(el == 0))
+            drops = int(np.clip(el - 1, 0, None).sum())
+            if name in received:  # a timestamp glitch reorders frames the bus sent in order
+                el_rx = frames_elapsed(*received[name], p)
+                drops = min(drops, int(np.clip(el_rx - 1, 0, None).sum()))
+            meta.dropped_frames[name] = drops
+            same = el == 0
+            near = np.diff(tf) < 0.5 * p  # a duplicate arrives with (nearly) the same timestamp
+            dup = int(np.count_nonzero(same & near))
             if dup:
                 meta.duplicate_frames[name] = dup
-        br = _bracket(tf, tg, thr(name), p)
+            stuck = int(np.count_nonzero(same & ~near))
+            if stuck:  # counter did not advance over a period: sender's counter is stuck
+                meta.extra.setdefault("counter_stuck", {})[name] = stuck
+        br = _bracket(tf, tg, thr(name), p, hold)
         meta.interpolated_samples[group] = int(np.count_nonzero(br.bridged))
         meta.gaps.extend(_gap_list(group, tf, thr(name), 0.0))
         cols[f"valid_{group}"] = br.valid
@@ -229,9 +288,9 @@ def frames_to_telemetry(
         br = account(boom_name, "boom", tf, raw)
         sig = lay[boom_name].signals
         cal = profile.boom
-        yaw_c = unwrap_counts(raw["yaw"], YAW_MODULUS, hints.get("Boom.yaw"))
+        yaw_c = unwrap_at(raw["yaw"], YAW_MODULUS, tf + t0, hints.get("Boom.yaw"))
         if len(yaw_c):
-            unwrap_last["Boom.yaw"] = float(yaw_c[-1])
+            unwrap_last["Boom.yaw"] = (float(tf[-1] + t0), float(yaw_c[-1]))
         yaw = yaw_c * sig["yaw"].scale - cal.yaw_zero_rad
         elev = raw["elevation"] * sig["elevation"].scale - cal.elevation_zero_rad
         pitch = raw["pitch"] * sig["pitch"].scale - cal.pitch_zero_rad
@@ -257,9 +316,9 @@ def frames_to_telemetry(
         sig = lay[name].signals
         mc = profile.motors[m]
         key = f"{name}.position"
-        pos_c = unwrap_counts(raw["position"], POS_MODULUS, hints.get(key))
+        pos_c = unwrap_at(raw["position"], POS_MODULUS, tf + t0, hints.get(key))
         if len(pos_c):
-            unwrap_last[key] = float(pos_c[-1])
+            unwrap_last[key] = (float(tf[-1] + t0), float(pos_c[-1]))
         pos = mc.direction * (pos_c * sig["position"].scale - mc.zero_rad)
         vel = mc.direction * raw["velocity"] * sig["velocity"].scale
         cur = mc.direction * raw["current"] * sig["current"].scale
@@ -301,7 +360,7 @@ def frames_to_telemetry(
         if name not in msgs:
             continue
         tf, raw = msgs[name]
-        br = account(name, f"cmd_{m}", tf, raw)
+        br = account(name, f"cmd_{m}", tf, raw, hold=True)
         s = lay[name].signals["torque"]
         tau = profile.motors[m].direction * (raw["torque"] * s.scale + s.offset)
         tau = np.where(raw["mode"] == 0, 0.0, tau)  # mode off: no torque whatever the field says
@@ -317,18 +376,30 @@ def frames_to_telemetry(
     # ---- controller state (held)
     if "ControllerState" in msgs:
         tf, raw = msgs["ControllerState"]
-        br = account("ControllerState", "state", tf, raw)
+        br = account("ControllerState", "state", tf, raw, hold=True)
         for col, sig_name in (("mode", "mode"), ("body", "body"), ("armed", "armed")):
-            v = _hold(tf, raw[sig_name], tg, -1)
+            e = raw[sig_name]
+            s_lay = lay["ControllerState"].signals[sig_name]
+            lo = 0 if s_lay.minimum is None else s_lay.minimum
+            hi = 127 if s_lay.maximum is None else min(s_lay.maximum, 127)
+            bad = (e < lo) | (e > hi)
+            if bad.any():  # not a value of the enumeration (and may not fit int8): unknown
+                meta.extra.setdefault("out_of_range", {})[f"ControllerState.{sig_name}"] = int(
+                    np.count_nonzero(bad)
+                )
+                e = np.where(bad, -1, e)
+            v = _hold(tf, e, tg, -1)
             v[~br.valid] = -1
             cols[col] = v.astype(np.int8)
-        st = unwrap_counts(raw["stride"], STRIDE_MODULUS)
+        st = unwrap_at(raw["stride"], STRIDE_MODULUS, tf + t0, hints.get("ControllerState.stride"))
+        if len(st):
+            unwrap_last["ControllerState.stride"] = (float(tf[-1] + t0), float(st[-1]))
         v = _hold(tf, st, tg, -1)
         v[~br.valid] = -1
         cols["stride_counter"] = v.astype(np.int64)
     if "ControllerTargets" in msgs:
         tf, raw = msgs["ControllerTargets"]
-        br = account("ControllerTargets", "targets", tf, raw)
+        br = account("ControllerTargets", "targets", tf, raw, hold=True)
         sig = lay["ControllerTargets"].signals
         for col, s in (
             ("td_angle_cmd_rad", "td_angle"),
@@ -340,7 +411,7 @@ def frames_to_telemetry(
             cols[col] = v
     if "Health" in msgs:
         tf, raw = msgs["Health"]
-        br = account("Health", "health", tf, raw)
+        br = account("Health", "health", tf, raw, hold=True)
         sig = lay["Health"].signals
         v = _hold(tf, raw["battery"] * sig["battery"].scale, tg)
         v[~br.valid] = np.nan
@@ -359,6 +430,11 @@ def frames_to_telemetry(
         tf, raw = msgs[name]
         meta.frame_counts[name] = len(tf)
         keep = np.ones(len(tf), bool) if name == "GainReport" else raw["status"] <= 1
+        finite = np.isfinite(raw["value"])
+        if (keep & ~finite).any():  # a NaN/inf gain cannot be in force: keep the previous one
+            nf = meta.extra.setdefault("nonfinite_gain_values", {})
+            nf[name] = int(np.count_nonzero(keep & ~finite))
+        keep &= finite
         gt.append(tf[keep])
         gp.append(raw["param"][keep])
         gv.append(raw["value"][keep])
@@ -473,8 +549,10 @@ class LiveTelemetry:
     :meth:`feed` takes new frames (any order within a batch); :meth:`update` converts what is
     complete (frames older than ``latency_s``, so every grid sample has its bracketing frames)
     and appends new grid rows; :meth:`window` returns the newest rows. Each update re-converts
-    ``margin_s`` of already-seen frames so interpolation and velocity filters have context, and
-    unwrap hints keep yaw and motor angles continuous.
+    ``margin_s`` of already-seen frames so interpolation and velocity filters have context, plus
+    the last older frame of each message (and of each gain param), so held values of slow
+    messages (Health at 10 Hz, GainReport) carry over; unwrap hints keep yaw, motor angles and
+    the stride counter continuous. Unknown IDs are counted once, as frames are fed.
     """
 
     def __init__(
@@ -496,6 +574,13 @@ class LiveTelemetry:
         self.rate = profile.bus.telemetry_rate_hz
         self._pending: list[FrameBatch] = []
         self._frames = FrameBatch.empty()  # recent frames (margin context + not yet converted)
+        self._held = FrameBatch.empty()  # last frame per message key before self._frames
+        codec = profile.codec
+        self._known_ids = np.array(sorted(codec.by_id), np.uint32)
+        self._gain_ids = np.array(
+            [codec.messages[m].frame_id for m in ("GainReport", "GainAck") if m in codec.messages],
+            np.uint32,
+        )
         self._next_k = 0  # next grid index to append
         self._hints: dict[str, float] = {}
         self._parts: list[Telemetry] = []
@@ -506,11 +591,42 @@ class LiveTelemetry:
         )
 
     def feed(self, frames: FrameBatch) -> None:
+        ok = np.isfinite(frames.t)
+        if not ok.all():  # a NaN/inf timestamp places a frame nowhere: count and drop it
+            ex = self.meta.extra
+            ex["nonfinite_timestamps"] = ex.get("nonfinite_timestamps", 0) + int((~ok).sum())
+            frames = frames.take(ok)
         if len(frames):
+            self._count_unknown(frames)
             self._pending.append(frames)
             self.t_latest = max(self.t_latest, float(frames.t.max()))
             if self.t0 is None:
                 self.t0 = float(frames.t.min())
+
+    def _data_of_known(self, frames: FrameBatch) -> np.ndarray:
+        fl = frames.flags
+        special = (fl & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) != 0
+        return np.isin(frames.arb_id, self._known_ids) & ~special
+
+    def _count_unknown(self, frames: FrameBatch) -> None:
+        """Unknown IDs, as Codec.split counts them, once per fed frame (not per re-read)."""
+        fl = frames.flags
+        unk = ~self._data_of_known(frames) & ((fl & (FrameFlags.ERROR | FrameFlags.REMOTE)) == 0)
+        if unk.any():
+            u, c = np.unique(frames.arb_id[unk], return_counts=True)
+            for a, b in zip(u.tolist(), c.tolist(), strict=True):
+                self.meta.unknown_ids[a] = self.meta.unknown_ids.get(a, 0) + b
+
+    def _last_per_key(self, frames: FrameBatch) -> FrameBatch:
+        """The newest frame of each known message (of each param and applied-or-not for gains)."""
+        frames = frames.take(self._data_of_known(frames))
+        if not len(frames):
+            return frames
+        gain = np.isin(frames.arb_id, self._gain_ids)
+        sub = frames.data[:, 0].astype(np.int64) * 2 + (frames.data[:, 2] <= 1)
+        key = frames.arb_id.astype(np.int64) * 1024 + np.where(gain, sub, 0)
+        _, first_rev = np.unique(key[::-1], return_index=True)
+        return frames.take(np.sort(len(frames) - 1 - first_rev))
 
     def update(self) -> int:
         """Convert complete frames; return the number of rows appended."""
@@ -523,31 +639,37 @@ class LiveTelemetry:
         k_end = int(np.floor((t_end - self.t0) * self.rate + 1e-3))
         if k_end < self._next_k:
             return 0
-        t_from = self.t0 + self._next_k / self.rate - self.margin_s
+        # convert SG_WINDOW grid rows of context on each side of the new rows (and up to the
+        # newest frame), so the velocity filters see what the batch conversion sees
+        g0 = max(self._next_k - SG_WINDOW, 0)
+        k_hi = max(int(np.floor((self.t_latest - self.t0) * self.rate + 1e-3)), k_end)
+        t_from = self.t0 + g0 / self.rate - self.margin_s
         i0 = int(np.searchsorted(self._frames.t, t_from))
-        part = self._frames.take(slice(i0, None))
+        older = FrameBatch.concat([self._held, self._frames.take(slice(0, i0))])
+        part = FrameBatch.concat([self._last_per_key(older), self._frames.take(slice(i0, None))])
         tel = frames_to_telemetry(
             part,
             self.profile,
             source=self.source,
             t0_unix=self.t0,
-            t_end_unix=self.t0 + k_end / self.rate,
+            t_end_unix=self.t0 + k_hi / self.rate,
             unwrap_hints=self._hints,
-            grid_start=self._next_k,
+            grid_start=g0,
         )
         self._accumulate(tel.meta)
-        # keep unwrap continuity from frames up to t_end only (later ones are re-read next time)
         self._hints.update(tel.meta.extra.get("unwrap_last", {}))
-        new = tel
+        new = tel.slice(self._next_k - g0, k_end + 1 - g0)
         added = len(new)
         if added:
             self._parts.append(new)
             self._rows += added
             self._next_k += added
         # drop frames no longer needed for context
-        t_keep = self.t0 + self._next_k / self.rate - self.margin_s
+        t_keep = self.t0 + max(self._next_k - SG_WINDOW, 0) / self.rate - self.margin_s
         j = int(np.searchsorted(self._frames.t, t_keep))
         if j > 0:
+            old = FrameBatch.concat([self._held, self._frames.take(slice(0, j))])
+            self._held = self._last_per_key(old)
             self._frames = self._frames.take(slice(j, None))
         self._trim()
         return added
@@ -555,8 +677,6 @@ class LiveTelemetry:
     def _accumulate(self, m: TelemetryMeta) -> None:
         self.meta.t0_unix = self.t0 or 0.0
         self.meta.rate_hz = self.rate
-        for k, v in m.unknown_ids.items():
-            self.meta.unknown_ids[k] = self.meta.unknown_ids.get(k, 0) + v
 
     def _trim(self) -> None:
         max_rows = int(self.keep_s * self.rate)

@@ -10,7 +10,9 @@ Every validation error is a :class:`~jerboa_lab.errors.ProfileError` naming file
 
 from __future__ import annotations
 
+import difflib
 import hashlib
+import logging
 import math
 import tomllib
 from collections.abc import Mapping
@@ -241,7 +243,11 @@ def load_profile(spec: str | Path | Profile | None = None) -> Profile:
         if path.is_dir():
             tomls = sorted(path.glob("*.toml"))
             if len(tomls) != 1:
-                raise ProfileError(path, "a profile folder must hold exactly one .toml file")
+                raise ProfileError(
+                    path,
+                    f"a profile folder must hold exactly one .toml file, found {len(tomls)}",
+                    fix="pass the profile's .toml file itself",
+                )
             path = tomls[0]
         if not path.exists():
             builtin = DATA_DIR / f"{spec}.toml"
@@ -257,9 +263,18 @@ def load_profile(spec: str | Path | Profile | None = None) -> Profile:
 def _parse(path: Path) -> Profile:
     try:
         raw_bytes = path.read_bytes()
+        if not raw_bytes.strip():
+            raise ProfileError(
+                path, "the file is empty", fix="start from 'jerboa-lab profile --export DIR'"
+            )
         doc = tomllib.loads(raw_bytes.decode("utf-8"))
     except UnicodeDecodeError as e:
-        raise ProfileError(path, f"not UTF-8 text ({e.reason})") from None
+        line = raw_bytes[: e.start].count(b"\n") + 1
+        raise ProfileError(
+            path,
+            f"not UTF-8 text: byte 0x{raw_bytes[e.start]:02X} at line {line} ({e.reason})",
+            fix="save the file as UTF-8",
+        ) from None
     except tomllib.TOMLDecodeError as e:
         raise ProfileError(path, f"invalid TOML: {e}") from None
     except OSError as e:
@@ -271,7 +286,14 @@ def _parse(path: Path) -> Profile:
     dbc_path = (path.parent / dbc_rel).resolve()
     if not dbc_path.exists():
         raise ProfileError(
-            path, f"DBC file {dbc_rel!r} not found next to the profile", "profile.dbc"
+            path,
+            f"DBC file {dbc_rel!r} not found",
+            "profile.dbc",
+            fix="the path is relative to this file",
+        )
+    if not dbc_path.is_file():
+        raise ProfileError(
+            path, f"{dbc_rel!r} is a directory, not a DBC file", "profile.dbc", fix="name the .dbc"
         )
 
     bus = BusConfig(
@@ -286,18 +308,23 @@ def _parse(path: Path) -> Profile:
         elevation_zero_rad=r.num("boom.elevation_zero_rad", 0.0),
         pitch_zero_rad=r.num("boom.pitch_zero_rad", 0.0),
     )
-    motors: dict[str, MotorCalibration] = {}
-    for m in MOTORS:
-        d = r.num(f"motors.{m}.direction", 1, integer=True)
-        if d not in (-1, 1):
-            raise ProfileError(path, f"must be 1 or -1, got {d}", f"motors.{m}.direction")
-        motors[m] = MotorCalibration(zero_rad=r.num(f"motors.{m}.zero_rad", 0.0), direction=int(d))
     extra = set(r.table("motors")) - set(MOTORS)
     if extra:
         raise ProfileError(
             path, f"unknown motor(s) {sorted(extra)}", "motors", fix=f"expected {list(MOTORS)}"
         )
 
+    motors: dict[str, MotorCalibration] = {}
+    for m in MOTORS:
+        d = r.num(
+            f"motors.{m}.direction",
+            None,
+            integer=True,
+            fix="1, or -1 for a mirrored motor; every motor must say which",
+        )
+        if d not in (-1, 1):
+            raise ProfileError(path, f"must be 1 or -1, got {d}", f"motors.{m}.direction")
+        motors[m] = MotorCalibration(zero_rad=r.num(f"motors.{m}.zero_rad", 0.0), direction=int(d))
     cur = r.get("torque.current_a")
     tq = r.get("torque.torque_nm")
     if (cur is None) != (tq is None):
@@ -337,6 +364,8 @@ def _parse(path: Path) -> Profile:
         damping_ratio=r.num("leg.damping_ratio", 0.12, lo=0.0, hi=10.0),
     )
     gains = _parse_gains(r)
+    r.get("profile.description")
+    r.refuse_unknown_keys()
 
     from jerboa_lab.model.codec import Codec
 
@@ -400,13 +429,42 @@ def _load_dbc(path: Path) -> Any:
     import cantools
 
     try:
+        head = path.read_bytes()[:4096]
+    except OSError as e:
+        raise ProfileError(path, f"cannot read DBC: {e.strerror}") from None
+    if not head.strip():
+        raise ProfileError(
+            path, "the DBC file is empty", fix="a DBC starts with VERSION and BO_ lines"
+        )
+    if b"\0" in head or sum(b < 9 or 13 < b < 32 for b in head) > len(head) // 100:
+        raise ProfileError(
+            path, "binary data, not a DBC text file", fix="point profile.dbc at a .dbc"
+        )
+    log = logging.getLogger("cantools")
+    level = log.level
+    log.setLevel(logging.ERROR)  # its warnings (e.g. overwritten IDs) are checked by _check_dbc
+    try:
         return cantools.database.load_file(str(path), database_format="dbc", strict=True)
     except Exception as e:  # cantools raises many types; they all mean "bad DBC"
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ProfileError(path, f"invalid DBC: {first}") from None
+        first = "".join(c if c.isprintable() else "?" for c in first)
+        raise ProfileError(path, f"invalid DBC: {first[:200]}") from None
+    finally:
+        log.setLevel(level)
 
 
 def _check_dbc(db: Any, path: Path) -> None:
+    by_id: dict[tuple[int, bool], str] = {}
+    for m in db.messages:
+        key = (int(m.frame_id), bool(m.is_extended_frame))
+        if key in by_id:
+            raise ProfileError(
+                path,
+                f"frame ID 0x{key[0]:03X} is used by {by_id[key]} too",
+                m.name,
+                fix="every message needs its own ID",
+            )
+        by_id[key] = m.name
     names = {m.name: m for m in db.messages}
     for msg, sigs in REQUIRED_MESSAGES.items():
         if msg not in names:
@@ -416,7 +474,12 @@ def _check_dbc(db: Any, path: Path) -> None:
             if s not in have:
                 raise ProfileError(path, "signal missing from the DBC", f"{msg}.{s}")
         if names[msg].is_extended_frame:
-            raise ProfileError(path, "the Jerboa bus uses 11-bit IDs", msg)
+            raise ProfileError(
+                path,
+                f"extended (29-bit) ID 0x{names[msg].frame_id:08X}",
+                msg,
+                fix="the Jerboa bus uses 11-bit IDs",
+            )
 
 
 class _Reader:
@@ -425,14 +488,42 @@ class _Reader:
     def __init__(self, path: Path, doc: dict[str, Any]):
         self.path = path
         self.doc = doc
+        self.seen: set[str] = set()  # every key the parser asked for
 
     def get(self, key: str) -> Any:
+        self.seen.add(key)
         node: Any = self.doc
-        for part in key.split("."):
-            if not isinstance(node, dict) or part not in node:
+        parts = key.split(".")
+        for i, part in enumerate(parts):
+            if not isinstance(node, dict):
+                raise ProfileError(
+                    self.path,
+                    f"must be a table, got {type(node).__name__} {node!r}",
+                    ".".join(parts[:i]),
+                    fix=f"write it as [{'.'.join(parts[:i])}] with its keys below",
+                )
+            if part not in node:
                 return None
             node = node[part]
         return node
+
+    def refuse_unknown_keys(self) -> None:
+        """A key nobody reads is a typo (``radius`` for ``radius_m``): refuse it, suggest a fix."""
+        for key in _leaf_keys(self.doc):
+            if key in self.seen:
+                continue
+            section, _, leaf = key.rpartition(".")
+            known = sorted(
+                {k.rpartition(".")[2] for k in self.seen if k.rpartition(".")[0] == section}
+            )
+            if known:
+                close = difflib.get_close_matches(leaf, known, n=1)
+                fix = f"did you mean {close[0]}?" if close else f"known keys: {', '.join(known)}"
+            else:
+                tables = sorted({k.rpartition(".")[0] for k in self.seen} - {""})
+                close = difflib.get_close_matches(section, tables, n=1)
+                fix = f"did you mean [{close[0]}]?" if close else "remove it"
+            raise ProfileError(self.path, "unknown key", key, fix=fix)
 
     def table(self, key: str) -> dict[str, Any]:
         v = self.get(key)
@@ -444,8 +535,18 @@ class _Reader:
 
     def str_(self, key: str) -> str:
         v = self.get(key)
-        if not isinstance(v, str) or not v:
-            raise ProfileError(self.path, "required text value is missing", key)
+        section, _, leaf = key.rpartition(".")
+        if v is None or v == "":
+            raise ProfileError(
+                self.path,
+                "required text value is missing",
+                key,
+                fix=f'add {leaf} = "..." under [{section}]',
+            )
+        if not isinstance(v, str):
+            raise ProfileError(
+                self.path, f"must be text, got {type(v).__name__} {v!r}", key, fix="quote it"
+            )
         return v
 
     def num(
@@ -457,18 +558,25 @@ class _Reader:
         hi: float | None = None,
         integer: bool = False,
         open_lo: bool = False,
+        fix: str | None = None,
     ) -> float:
         v = self.get(key)
         if v is None:
             if default is None:
-                raise ProfileError(self.path, "required number is missing", key)
+                section, _, leaf = key.rpartition(".")
+                raise ProfileError(
+                    self.path,
+                    "required number is missing",
+                    key,
+                    fix=fix or f"add {leaf} = <number> under [{section}]",
+                )
             return default
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise ProfileError(self.path, f"must be a number, got {type(v).__name__} {v!r}", key)
-        if integer and not float(v).is_integer():
-            raise ProfileError(self.path, f"must be a whole number, got {v}", key)
         if not math.isfinite(v):
             raise ProfileError(self.path, f"must be finite, got {v}", key)
+        if integer and not float(v).is_integer():
+            raise ProfileError(self.path, f"must be a whole number, got {v}", key)
         if lo is not None and (v < lo or (open_lo and v <= 0)):
             raise ProfileError(self.path, f"{v} is below the minimum {lo}", key)
         if hi is not None and v > hi:
@@ -484,3 +592,15 @@ class _Reader:
         ):
             raise ProfileError(self.path, "must be a list of finite numbers", key)
         return [float(x) for x in v]
+
+
+def _leaf_keys(node: Any, prefix: str = "") -> list[str]:
+    """Dotted keys of every non-table value in a parsed TOML document."""
+    out: list[str] = []
+    for k, v in node.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.extend(_leaf_keys(v, key + "."))
+        else:
+            out.append(key)
+    return out
