@@ -18,6 +18,7 @@ Live use (see :class:`jerboa_lab.ingest.livebus.LiveBusSource`)::
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -164,6 +165,19 @@ def read_frames(
     return frames, info
 
 
+def _release_frames(obj: Any, depth: int = 0) -> None:
+    """Replace the frame batches a reader result keeps (``.frames``, nested) by empty ones."""
+    from jerboa_lab.model.frames import FrameBatch
+
+    if obj is None or depth > 2:
+        return
+    for name in ("recording", "raw"):
+        _release_frames(getattr(obj, name, None), depth + 1)
+    if isinstance(getattr(obj, "frames", None), FrameBatch):
+        with contextlib.suppress(AttributeError, TypeError):  # frozen result: nothing to free
+            obj.frames = FrameBatch.empty()
+
+
 def load(
     path: str | Path,
     *,
@@ -188,7 +202,11 @@ def load(
         if not len(frames) and info.format == "mcap":
             hint = "" if mapping else " (an MCAP of decoded signals needs --mapping FILE)"
             raise InputFormatError(f"{path}: no CAN frames found{hint}")
-        tel = frames_to_telemetry(frames, prof, source=str(path), rate_hz=rate_hz)
+        split = prof.codec.split(frames)
+        del frames
+        _release_frames(info.raw)  # the reader's result holds the batch too: free it before converting
+        tel = frames_to_telemetry(split, prof, source=str(path), rate_hz=rate_hz)
+        del split
     extra = tel.meta.extra
     extra.setdefault("format", info.format)
     if info.truncated:

@@ -228,33 +228,43 @@ class Codec:
         malformed: it is counted, never decoded.
         """
         fl = frames.flags
+        n = len(frames)
         special = (fl & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) != 0
         err = int(np.count_nonzero(fl & FrameFlags.ERROR))
         rem = int(np.count_nonzero((fl & FrameFlags.REMOTE) != 0))
         ids = frames.arb_id
-        by_name: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        lays = [lay for lay in self.by_id.values() if lay.frame_id < 2048]
+        # One pass: an 11-bit ID -> message index lookup table (-1 unknown), then a stable
+        # counting sort by message index groups the frames in O(n) without 20 masks over 18M.
+        lut = np.full(2048, -1, np.int16)
+        for k, lay in enumerate(lays):
+            lut[lay.frame_id] = k
+        code = lut[np.minimum(ids, 2047)]
+        code[(ids >= 2048) | special] = -1
+        lengths = np.array([lay.length for lay in lays] + [0], np.uint8)
+        bad = (code >= 0) & (frames.dlc != lengths[code])
         wrong: dict[int, int] = {}
-        known = np.zeros(len(frames), bool)
-        # One pass per known ID; the Jerboa bus has ~20, so this beats sorting 18M frames.
-        present = np.unique(ids) if len(ids) < 64 else None
-        for lay in self.by_id.values():
-            if present is not None and lay.frame_id not in present:
-                continue
-            sel = (ids == lay.frame_id) & ~special
-            if not sel.any():
-                continue
-            known |= sel
-            bad = sel & (frames.dlc != lay.length)
-            nbad = int(np.count_nonzero(bad))
-            if nbad:
-                wrong[lay.frame_id] = nbad
-                sel &= ~bad
-            idx = np.flatnonzero(sel)
-            if idx.size:  # only messages with decodable frames
-                by_name[lay.name] = (frames.t[idx], frames.data[idx])
+        if bad.any():
+            for k, c in enumerate(np.bincount(code[bad], minlength=len(lays))):
+                if c:
+                    wrong[lays[k].frame_id] = int(c)
+            known = code >= 0
+            code[bad] = len(lays)  # known but malformed: a group of its own, dropped
+        else:
+            known = code >= 0
         unk_mask = ~known & ((fl & (FrameFlags.ERROR | FrameFlags.REMOTE)) == 0)
         unknown: dict[int, int] = {}
         if unk_mask.any():
             u, c = np.unique(ids[unk_mask], return_counts=True)
             unknown = {int(a): int(b) for a, b in zip(u, c, strict=True)}
+        by_name: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        if n:
+            order = np.argsort(code, kind="stable")
+            counts = np.bincount(code + 1, minlength=len(lays) + 2)
+            bounds = np.concatenate(([0], np.cumsum(counts)))
+            for k, lay in enumerate(lays):
+                a, b = bounds[k + 1], bounds[k + 2]
+                if b > a:  # only messages with decodable frames
+                    idx = order[a:b]
+                    by_name[lay.name] = (frames.t[idx], frames.data[idx])
         return SplitFrames(by_name, unknown, wrong, err, rem)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -136,10 +137,21 @@ def _interp(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, br: _Bracket) -> np.
     return out
 
 
-def _hold(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, fill: float = np.nan) -> np.ndarray:
-    """Previous value (sample-and-hold); ``fill`` before the first frame."""
+def _hold(
+    tf: np.ndarray,
+    vf: np.ndarray,
+    tg: np.ndarray,
+    fill: float = np.nan,
+    br: _Bracket | None = None,
+) -> np.ndarray:
+    """Previous value (sample-and-hold); ``fill`` before the first frame.
+
+    With the group's bracket ``br`` (same frames, same grid) the search is reused: samples
+    before the first frame are then invalid in ``br`` and the caller masks them."""
     if len(tf) == 0:
         return np.full(len(tg), fill)
+    if br is not None:
+        return np.asarray(vf, np.float64)[br.j]
     j = np.searchsorted(tf, tg + 1e-6, side="right") - 1  # a frame within 1 us counts as at t
     out = np.asarray(vf, np.float64)[np.clip(j, 0, None)]
     out[j < 0] = fill
@@ -175,6 +187,22 @@ def _gap_list(group: str, tf: np.ndarray, thr: float, t0: float) -> list[tuple[s
 # ----------------------------------------------------------------------------------- main
 
 
+class _LazyDecoded:
+    """name -> (t relative to t0, raw signals), decoded on each access and not kept."""
+
+    def __init__(self, codec: Any, frames_by: dict[str, tuple[np.ndarray, np.ndarray]]):
+        self.codec = codec
+        self.frames_by = frames_by
+        self.t0 = 0.0
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.frames_by
+
+    def __getitem__(self, name: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        tf, data = self.frames_by[name]
+        return tf - self.t0, self.codec.decode_raw(name, data)
+
+
 def frames_to_telemetry(
     frames: FrameBatch | SplitFrames,
     profile: Profile,
@@ -199,7 +227,10 @@ def frames_to_telemetry(
     split = codec.split(frames) if isinstance(frames, FrameBatch) else frames
     rate = float(rate_hz or profile.bus.telemetry_rate_hz)
     dt = 1.0 / rate
-    msgs: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
+    # Frames stay as (t, payload) per message and are decoded one group at a time, when that
+    # group is converted: holding every decoded signal of an hour at once would double the
+    # peak memory of the conversion.
+    frames_by: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     received: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # (t, counter) in receive order
     times_backwards = 0
     bad_time: dict[str, int] = {}
@@ -208,16 +239,16 @@ def frames_to_telemetry(
         if not finite.all():  # a NaN/inf timestamp places a frame nowhere: count, never decode
             bad_time[name] = int(np.count_nonzero(~finite))
             tf, data = tf[finite], data[finite]
-        raw = codec.decode_raw(name, data)
         if len(tf) > 1 and np.any(np.diff(tf) < 0):
             times_backwards += int(np.count_nonzero(np.diff(tf) < 0))
-            if "counter" in raw:
-                received[name] = (tf, raw["counter"])
+            if "counter" in codec.messages[name].signals:
+                received[name] = (tf, codec.decode_raw(name, data)["counter"])
             order = np.argsort(tf, kind="stable")
-            tf, raw = tf[order], {k: v[order] for k, v in raw.items()}
-        msgs[name] = (tf, raw)
+            tf, data = tf[order], data[order]
+        frames_by[name] = (tf, data)
+    msgs = _LazyDecoded(codec, frames_by)
 
-    all_t = [m[0] for m in msgs.values() if len(m[0])]
+    all_t = [tf for tf, _ in frames_by.values() if len(tf)]
     meta = TelemetryMeta(
         source=source,
         profile_name=profile.name,
@@ -241,7 +272,7 @@ def frames_to_telemetry(
     n = max(int(np.floor((t1 - t0) * rate + 1e-3)) + 1 - grid_start, 0)
     tg_rel = (grid_start + np.arange(n, dtype=np.float64)) * dt
     tg = tg_rel  # work in time relative to t0: absolute Unix seconds lose ~0.2 us of precision
-    msgs = {k: (tf - t0, raw) for k, (tf, raw) in msgs.items()}
+    msgs.t0 = t0
     meta.t0_unix = t0
     cols: dict[str, np.ndarray] = {"t_s": tg_rel}
     hints = dict(unwrap_hints or {})
@@ -332,7 +363,7 @@ def frames_to_telemetry(
         cols[f"pos_{m}_rad"] = d["pos"]
         cols[f"vel_{m}_radps"] = d["vel"]
         cols[f"current_{m}_a"] = d["cur"]
-        tmp = _hold(tf, temp, tg)
+        tmp = _hold(tf, temp, tg, br=br)
         tmp[~br.valid] = np.nan
         cols[f"temp_{m}_c"] = tmp
 
@@ -364,7 +395,7 @@ def frames_to_telemetry(
         s = lay[name].signals["torque"]
         tau = profile.motors[m].direction * (raw["torque"] * s.scale + s.offset)
         tau = np.where(raw["mode"] == 0, 0.0, tau)  # mode off: no torque whatever the field says
-        v = _hold(tf, tau, tg)
+        v = _hold(tf, tau, tg, br=br)
         v[~br.valid] = np.nan
         cmd[m] = v
         cols[f"tau_cmd_{m}_nm"] = v
@@ -388,13 +419,13 @@ def frames_to_telemetry(
                     np.count_nonzero(bad)
                 )
                 e = np.where(bad, -1, e)
-            v = _hold(tf, e, tg, -1)
+            v = _hold(tf, e, tg, -1, br=br)
             v[~br.valid] = -1
             cols[col] = v.astype(np.int8)
         st = unwrap_at(raw["stride"], STRIDE_MODULUS, tf + t0, hints.get("ControllerState.stride"))
         if len(st):
             unwrap_last["ControllerState.stride"] = (float(tf[-1] + t0), float(st[-1]))
-        v = _hold(tf, st, tg, -1)
+        v = _hold(tf, st, tg, -1, br=br)
         v[~br.valid] = -1
         cols["stride_counter"] = v.astype(np.int64)
     if "ControllerTargets" in msgs:
@@ -406,17 +437,17 @@ def frames_to_telemetry(
             ("pump_accel_cmd_mps2", "pump_accel"),
             ("target_speed_cmd_mps", "target_speed"),
         ):
-            v = _hold(tf, raw[s] * sig[s].scale + sig[s].offset, tg)
+            v = _hold(tf, raw[s] * sig[s].scale + sig[s].offset, tg, br=br)
             v[~br.valid] = np.nan
             cols[col] = v
     if "Health" in msgs:
         tf, raw = msgs["Health"]
         br = account("Health", "health", tf, raw, hold=True)
         sig = lay["Health"].signals
-        v = _hold(tf, raw["battery"] * sig["battery"].scale, tg)
+        v = _hold(tf, raw["battery"] * sig["battery"].scale, tg, br=br)
         v[~br.valid] = np.nan
         cols["battery_v"] = v
-        f = _hold(tf, raw["faults"], tg, -1)
+        f = _hold(tf, raw["faults"], tg, -1, br=br)
         f[~br.valid] = -1
         cols["faults"] = f.astype(np.int32)
 
@@ -450,7 +481,7 @@ def frames_to_telemetry(
             cols[f"gain_{g}"] = _hold(t_all[sel], v_all[sel], tg)
     for name in ("GainSet", "EStop", "Arm", "LabHeartbeat"):
         if name in msgs:
-            meta.frame_counts[name] = len(msgs[name][0])
+            meta.frame_counts[name] = len(frames_by[name][0])
 
     # ---- fill anything absent, combine validity
     for c in COLUMNS:
