@@ -1,0 +1,106 @@
+"""``jerboa-lab dashboard``: the web dashboard against a real bus, a replay, or a comparison."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from jerboa_lab.cli.demo import add_server_arguments
+
+HELP = "live dashboard against a real bus, or --replay a recording"
+DESCRIPTION = """\
+The web dashboard (the same page as 'jerboa-lab demo') on one of:
+
+  --can SPEC          a live CAN bus (INTERFACE:CHANNEL, see docs/can-interfaces.md), optionally
+                      recorded with --record; the gain panel, Arm/Disarm and E-STOP send frames
+                      on this bus
+  --replay FILE.mcap  a recording played back through the same views (read-only), --speed X
+  --compare A B ...   recordings side by side in the Compare tab, grouped by body, tail mass,
+                      file or gain (can be combined with --can or --replay)
+
+Every control that can move a motor is locked until you paste the control token printed here
+(or set with --token); the red E-STOP works without it. A software e-stop does not replace the
+robot's hardware kill switch. The server listens on 127.0.0.1 only unless you pass --host.
+
+examples:
+  jerboa-lab dashboard --can socketcan:can0 --record session.mcap
+  jerboa-lab dashboard --can socketcand:127.0.0.1:29536
+  jerboa-lab dashboard --replay session.mcap --speed 2
+  jerboa-lab dashboard --compare planar.mcap point-mass.mcap --port 8081
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--can", metavar="SPEC", help="live CAN bus, INTERFACE:CHANNEL")
+    src.add_argument("--replay", metavar="FILE.mcap", help="play a recording back")
+    p.add_argument(
+        "--compare", nargs="+", metavar="FILE.mcap", default=[], help="recordings to compare"
+    )
+    p.add_argument("--record", metavar="FILE.mcap", help="record the live bus (with --can)")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed (default 1)")
+    p.add_argument("--bitrate", type=int, help="bitrate in bit/s for interfaces that set it")
+    p.add_argument("--profile", help="robot profile name or TOML path (default: jerboa-boom-v1)")
+    p.add_argument("--body", help="body configuration (recorded with --record)")
+    p.add_argument("--tail-mass", type=float, metavar="KG", help="tail mass in kg (recorded)")
+    p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
+    add_server_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from jerboa_lab.errors import ConfigError
+    from jerboa_lab.model.profile import load_profile
+    from jerboa_lab.webui.session import DashboardSession
+
+    if not (args.can or args.replay or args.compare):
+        raise ConfigError("give --can SPEC, --replay FILE.mcap or --compare FILE.mcap ...")
+    if args.record and not args.can:
+        raise ConfigError("--record needs --can (a replay is already recorded)")
+    profile = load_profile(args.profile)
+    feed = None
+    bus = None
+    extra: list[str] = []
+    if args.can:
+        from jerboa_lab.ingest.livebus import LiveBusSource
+
+        meta = {}
+        if args.body:
+            meta["body"] = args.body
+        if args.tail_mass is not None:
+            meta["tail_mass_kg"] = args.tail_mass
+        feed = LiveBusSource(
+            args.can, profile, bitrate=args.bitrate, record_path=args.record, metadata=meta
+        ).start()
+        bus = feed
+        extra.append(f"  CAN bus:               {args.can}")
+        extra.append(f"  recording:             {args.record or 'off'}")
+    elif args.replay:
+        from jerboa_lab.webui.replay import ReplayFeed, load_recording_telemetry
+
+        tel, _rec = load_recording_telemetry(args.replay, None if args.profile is None else profile)
+        feed = ReplayFeed(tel, speed=args.speed, label=str(args.replay))
+        extra.append(f"  replay:                {args.replay} at {args.speed:g}x")
+    else:
+        from jerboa_lab.model.telemetry import Telemetry
+        from jerboa_lab.webui.replay import ReplayFeed
+
+        feed = ReplayFeed(Telemetry.empty(), label="compare")
+    session = None
+    try:
+        session = DashboardSession(
+            profile,
+            feed,
+            control_bus=bus,
+            host=args.host,
+            port=args.port,
+            token=args.token,
+            compare_paths=args.compare,
+        ).start()
+        session.announce(sys.stdout, extra)
+        session.wait(args.duration)
+    finally:
+        if session is not None:
+            session.stop()
+        if bus is not None:
+            bus.stop()
+    return 0

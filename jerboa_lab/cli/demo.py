@@ -1,0 +1,133 @@
+"""``jerboa-lab demo``: the simulated robot on an in-process virtual bus, recorded, with the dashboard."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HELP = "simulated robot on a virtual CAN bus + live dashboard (no hardware)"
+DESCRIPTION = """\
+Start everything in one process, no hardware needed: the simulated Jerboa (point-mass body by
+default) on a python-can virtual bus, the live ingest and its MCAP recorder, and the web
+dashboard. The demo arms its own simulated robot, so it hops within seconds; open the printed URL.
+
+The page shows the robot, its time series, the template panel and bus health to anyone on this
+machine. Changing gains, arming and trial markers are locked until you paste the control token
+printed here (or the one you set with --token). The red E-STOP works without it.
+A software e-stop does not replace the robot's hardware kill switch.
+
+The server listens on 127.0.0.1 only, unless you pass --host.
+
+examples:
+  jerboa-lab demo                              # http://127.0.0.1:8080
+  jerboa-lab demo --port 8090 --body planar
+  jerboa-lab demo --record demo.mcap --duration 60
+"""
+
+
+def add_server_arguments(p: argparse.ArgumentParser) -> None:
+    """--host/--port/--token, shared by every dashboard entry point."""
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1: this machine only). Anything else lets "
+        "other machines reach a page that can move motors",
+    )
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument(
+        "--token", help="control token to use instead of a fresh random one (keep it secret)"
+    )
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_server_arguments(p)
+    p.add_argument(
+        "--body", default="point-mass", help="vertical, point-mass or planar (default point-mass)"
+    )
+    p.add_argument("--profile", help="robot profile name or TOML path (default: jerboa-boom-v1)")
+    p.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="where to record the session (default: a new file in the temp directory)",
+    )
+    p.add_argument("--no-record", action="store_true", help="do not record the session")
+    p.add_argument(
+        "--no-arm", action="store_true", help="leave the simulated robot disarmed at start"
+    )
+    p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from jerboa_lab.errors import ConfigError
+    from jerboa_lab.ingest.livebus import LiveBusSource
+    from jerboa_lab.model.frames import Body
+    from jerboa_lab.model.profile import load_profile
+    from jerboa_lab.sim2d.robot import SimulatedRobot
+    from jerboa_lab.webui.session import DashboardSession
+
+    if args.duration is not None and args.duration <= 0:
+        raise ConfigError("--duration must be positive")
+    try:
+        body = Body.parse(args.body)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    profile = load_profile(args.profile)
+    # Everything runs in this process: hand the GIL round more often, so the 10 Hz lab heartbeat
+    # thread is not held up behind the simulator's loop on a busy machine.
+    sys.setswitchinterval(0.001)
+    channel = f"virtual:jerboa-demo-{os.getpid()}"
+    record = None
+    if not args.no_record:
+        record = (
+            Path(args.record)
+            if args.record
+            else Path(tempfile.gettempdir(), f"jerboa-demo-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
+        )
+    session = None
+    src = None
+    robot = None
+    try:
+        src = LiveBusSource(
+            channel,
+            profile,
+            record_path=record,
+            metadata={"body": body.label, "tail_mass_kg": profile.robot.tail_mass_kg, "demo": "1"},
+        ).start()
+        session = DashboardSession(
+            profile,
+            src,
+            control_bus=src,
+            host=args.host,
+            port=args.port,
+            token=args.token,
+            label="Jerboa Lab demo",
+        ).start()
+        # The robot starts armed in flight (a disarmed robot just falls over), and the app arms
+        # it at once, which starts the lab heartbeat it needs to stay armed.
+        robot = SimulatedRobot(
+            profile, body, channel, seed=args.seed, armed=not args.no_arm
+        ).start()
+        if not args.no_arm:
+            session.arm_locally()
+        extra = [
+            f"  simulated robot:       {body.label} body on {channel}"
+            + ("" if args.no_arm else " (armed by the demo)"),
+            f"  recording:             {record}" if record else "  recording:             off",
+        ]
+        session.announce(sys.stdout, extra)
+        session.wait(args.duration, alive=lambda: robot.running)
+        if not robot.running:
+            print("jerboa-lab: the simulated robot stopped", file=sys.stderr)
+    finally:
+        if session is not None:
+            session.stop()
+        if src is not None:
+            src.stop()
+        if robot is not None:
+            robot.stop()
+    return 0

@@ -1,0 +1,394 @@
+"""The live dashboard: scene, time series, template panel, health, trial markers.
+
+Shared (broadcast) views only: every browser sees the same plots, drawn from telemetry and the
+analysis code, never from frames. A background thread updates the scene and the time series at
+``rate_hz`` (25 Hz by default), health twice a second and the analysis panels once a second.
+The per-browser controls live in :mod:`jerboa_lab.webui.gains`.
+
+The feed is anything with ``telemetry_window(seconds) -> Telemetry`` and, optionally,
+``stats()``, ``write_event(kind, data)`` (a :class:`~jerboa_lab.ingest.livebus.LiveBusSource`,
+or :class:`~jerboa_lab.webui.replay.ReplayFeed`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from jerboa_lab.model.profile import Profile
+from jerboa_lab.webui import views
+from jerboa_lab.webui.app import LabApp
+
+log = logging.getLogger(__name__)
+
+BODY_DIMS = (0.21, 0.10, 0.10)
+GROUND_HALF_M = 1.5
+TRACE_S = 3.0
+
+
+def _series(label: str, stroke: str, *, scale: str | None = None, dash: bool = False) -> dict:
+    s: dict[str, Any] = {"label": label, "stroke": stroke, "width": 1.5}
+    if scale:
+        s["scale"] = scale
+    if dash:
+        s["dash"] = (6.0, 4.0)
+    return s
+
+
+STANCE_SERIES = {
+    "label": "stance",
+    "stroke": "rgba(0,0,0,0)",
+    "fill": "rgba(120,120,120,0.18)",
+    "scale": "stance",
+    "width": 0.0,
+}
+STANCE_SCALE = {"x": {"time": False}, "stance": {"auto": False, "range": (0.0, 1.0)}}
+PLOTS: dict[str, tuple[str, list[tuple[str, dict]]]] = {
+    "height": ("hip height z (m)", [("z_m", _series("z (m)", "#1f77b4"))]),
+    "leg": (
+        "absolute leg angle θ1+φ1 vs commanded TD angle (rad)",
+        [
+            ("theta_s_rad", _series("θ1+φ1", "#d62728")),
+            ("td_angle_cmd_rad", _series("TD cmd", "#000000", dash=True)),
+        ],
+    ),
+    "attitude": (
+        "body pitch φ1 and tail φ2 (rad)",
+        [("phi1_rad", _series("φ1", "#2ca02c")), ("phi2_rad", _series("φ2", "#9467bd"))],
+    ),
+    "torque": (
+        "torques measured / commanded (N·m)",
+        [
+            ("tau_hip_nm", _series("hip", "#ff7f0e")),
+            ("tau_hip_cmd_nm", _series("hip cmd", "#ff7f0e", dash=True)),
+            ("tau_tail_nm", _series("tail", "#17becf")),
+            ("tau_tail_cmd_nm", _series("tail cmd", "#17becf", dash=True)),
+        ],
+    ),
+}
+
+
+class Dashboard:
+    """Shared live views over one feed, attached to a :class:`LabApp`."""
+
+    def __init__(
+        self,
+        app: LabApp,
+        feed: Any,
+        profile: Profile,
+        *,
+        window_s: float = 5.0,
+        rate_hz: float = 25.0,
+        max_points: int = 300,
+        overlay: Any = None,
+        analysis_period_s: float = 2.0,
+        analysis_window_s: float = 20.0,
+    ) -> None:
+        self.app = app
+        self.feed = feed
+        self.profile = profile
+        self.window_s = window_s
+        self.period_s = 1.0 / rate_hz
+        self.max_points = max_points
+        self.overlay = overlay
+        self.analysis_period_s = analysis_period_s
+        self.analysis_window_s = analysis_window_s
+        self.updates = 0  # page updates pushed (benchmarks read it)
+        self.last_gain_change_t: float | None = None  # telemetry seconds of the last change
+        self.trial: dict[str, Any] | None = None
+        self.events: list[tuple[str, dict[str, Any]]] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_health = 0.0
+        self._stale: bool | None = None
+        self._build()
+        if app.control is not None:  # markers need a token, and a live session to mark
+            app.on_trusted_client(self._build_client_markers)
+            app.control.on_event(self._on_control_event)
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        srv = self.app.web.viser
+        gui, scene = srv.gui, srv.scene
+        srv.initial_camera.position = (0.0, -1.1, 0.18)
+        srv.initial_camera.look_at = (0.0, 0.0, 0.12)
+        srv.initial_camera.up = (0.0, 0.0, 1.0)
+        scene.set_up_direction("+z")
+        self._scene(scene)
+        panel = gui.add_panel()
+        with panel.add_tab("Live"):
+            self.stale_md = gui.add_markdown("*waiting for data…*")
+            self.plots: dict[str, Any] = {}
+            for key, (title, series) in PLOTS.items():
+                self.plots[key] = self._uplot(gui, title, series)
+            self.clock_md = gui.add_markdown("newest frame: —")
+        with panel.add_tab("Template"):
+            self.template_img = gui.add_image(np.full((240, 320, 3), 255, np.uint8), format="png")
+            self.pred_plot = gui.add_uplot(
+                (np.zeros(1), *(np.full(1, np.nan) for _ in range(4))),
+                (
+                    {"label": "stride"},
+                    _series("apex err (m)", "#1f77b4"),
+                    _series("speed err (m/s)", "#2ca02c"),
+                    _series("κ err", "#d62728"),
+                    _series("TD angle err (rad)", "#9467bd"),
+                ),
+                title="overlay: measured − predicted, per stride",
+                scales={"x": {"time": False}},
+                aspect=2.0,
+            )
+            self.strides_md = gui.add_markdown("*no strides yet*")
+            self.tuning_md = gui.add_markdown("*no gain change yet*")
+        with panel.add_tab("Health"):
+            self.health_md = gui.add_markdown("*waiting for data…*")
+        self.panel = panel
+        panel.dock_left()
+        panel.set_width(520)
+
+    def _uplot(self, gui: Any, title: str, series: list[tuple[str, dict]]) -> Any:
+        n = len(series)
+        data = (np.zeros(2), *(np.zeros(2) for _ in range(n)), np.zeros(2))
+        cfg = ({"label": "t (s)"}, *(s for _, s in series), STANCE_SERIES)
+        return gui.add_uplot(
+            data, cfg, title=title, aspect=2.4, scales=STANCE_SCALE, legend={"show": True}
+        )
+
+    def _scene(self, scene: Any) -> None:
+        p = self.profile.robot
+        gx = np.array([[[-GROUND_HALF_M, 0.0, 0.0], [GROUND_HALF_M, 0.0, 0.0]]], np.float32)
+        scene.add_line_segments("/ground", gx, (90, 90, 90), thickness=0.004)
+        self.ticks = scene.add_line_segments(
+            "/ground_ticks", self._ticks(0.0), (150, 150, 150), thickness=0.003
+        )
+        self.body = scene.add_box("/robot/body", (60, 90, 160), BODY_DIMS, position=(0, 0, 0.15))
+        seg = np.zeros((1, 2, 3), np.float32)
+        self.leg = scene.add_line_segments("/robot_leg", seg, (30, 30, 30), thickness=0.008)
+        self.tail = scene.add_line_segments("/robot_tail", seg, (200, 120, 0), thickness=0.006)
+        self.tail_mass = scene.add_icosphere("/robot_tail_mass", 0.02, (200, 120, 0))
+        self.trace = scene.add_line_segments("/hip_trace", seg, (31, 119, 180), thickness=0.002)
+        self.ghost_leg = scene.add_line_segments(
+            "/ghost_leg", seg, (220, 60, 60), thickness=0.005, visible=False
+        )
+        self.ghost_body = scene.add_box(
+            "/ghost/body", (220, 60, 60), BODY_DIMS, opacity=0.35, visible=False
+        )
+        del p
+
+    @staticmethod
+    def _ticks(x_now: float) -> np.ndarray:
+        xs = np.arange(-GROUND_HALF_M, GROUND_HALF_M + 1e-9, 0.1) - (x_now % 0.1)
+        pts = np.zeros((xs.size, 2, 3), np.float32)
+        pts[:, 0, 0] = pts[:, 1, 0] = xs
+        pts[:, 1, 2] = -0.02
+        return pts
+
+    def _build_client_markers(self, client: Any) -> None:
+        gui = client.gui
+        with gui.add_folder("Trial markers", order=3.0):
+            label = gui.add_text("Event label", "")
+            note = gui.add_text("Note", "", multiline=True)
+            start = gui.add_button("Start trial")
+            stop = gui.add_button("Stop trial")
+            drop = gui.add_button("Drop event")
+            add_note = gui.add_button("Add note")
+            status = gui.add_markdown("")
+
+        def act(kind: str, payload: dict[str, Any]) -> None:
+            session = self.app.sessions.get(client.client_id)
+            if session is None or not session.unlocked:
+                status.content = "Refused: unlock with the control token first."
+                return
+            self.mark(kind, payload)
+            status.content = f"Recorded **{kind}** at {time.strftime('%H:%M:%S')}"
+
+        start.on_click(lambda _e: act("trial_start", {"label": label.value}))
+        stop.on_click(lambda _e: act("trial_stop", {"label": label.value}))
+        drop.on_click(lambda _e: act("event", {"label": label.value}))
+        add_note.on_click(lambda _e: act("note", {"text": note.value}))
+
+    # ------------------------------------------------------------------ events
+    def mark(self, kind: str, payload: dict[str, Any]) -> None:
+        """Record a trial marker / event / note in the session (MCAP when recording)."""
+        payload = {"t_unix": time.time(), **payload}
+        if kind == "trial_start":
+            self.trial = payload
+        elif kind == "trial_stop":
+            self.trial = None
+        self.events.append((kind, payload))
+        writer = getattr(self.feed, "write_event", None)
+        if writer is not None:
+            try:
+                writer(kind, payload, payload["t_unix"])
+            except Exception as e:  # recording problems show in Health, never block the UI
+                log.warning("could not record %s: %s", kind, e)
+
+    def _on_control_event(self, kind: str, payload: dict[str, Any]) -> None:
+        if kind == "gain" and payload.get("outcome") in ("applied", "clamped"):
+            tel = self.feed.telemetry_window(0.05)
+            if len(tel):
+                t0 = tel.meta.t0_unix
+                self.last_gain_change_t = float(payload["t_unix"] - t0)
+        if kind in ("gain", "refused", "estop", "estop_release", "arm", "disarm"):
+            self.mark(f"control_{kind}", payload)
+
+    # ------------------------------------------------------------------ loop
+    def start(self) -> Dashboard:
+        self._thread = threading.Thread(target=self._loop, name="jerboa-dashboard", daemon=True)
+        self._thread.start()
+        self._analysis_thread = threading.Thread(
+            target=self._analysis_loop, name="jerboa-analysis", daemon=True
+        )
+        self._analysis_thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def _analysis_loop(self) -> None:
+        """The slow panels (analysis, figure, stride table), off the page-update thread."""
+        while not self._stop.wait(self.analysis_period_s):
+            try:
+                self._update_analysis()
+            except Exception:
+                log.exception("analysis panel update failed")
+
+    def _loop(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.update()
+            except Exception:
+                log.exception("dashboard update failed")
+            next_t += self.period_s
+            delay = next_t - time.monotonic()
+            if delay < -1.0:
+                next_t = time.monotonic()
+            self._stop.wait(max(0.0, delay))
+
+    def status(self) -> tuple[int | None, int | None]:
+        """(mode, armed) of the newest sample that has them, for the control panels."""
+        tel = self.feed.telemetry_window(3.0)
+        if not len(tel):
+            return None, None
+        mode, armed = tel.columns["mode"], tel.columns["armed"]
+        known = np.flatnonzero(mode >= 0)
+        if not known.size:
+            return None, None
+        i = int(known[-1])
+        return int(mode[i]), int(armed[i])
+
+    def update(self) -> None:
+        """One page update: scene + time series; health and analysis when due."""
+        now = time.time()
+        tel = self.feed.telemetry_window(max(self.window_s, TRACE_S) + 0.2)
+        newest = views.newest_unix(tel)
+        stale = newest is None or now - newest > views.STALE_AFTER_S
+        srv = self.app.web.viser
+        with srv.atomic():
+            if len(tel):
+                self._update_scene(tel, stale)
+                self._update_plots(tel)
+                self.clock_md.content = (
+                    f"newest frame: {newest:.3f} (unix s) · page update {self.updates} · "
+                    f"{1000 * (now - newest):.0f} ms old when sent"
+                )
+            if stale != self._stale or stale:
+                self._stale = stale
+                age = "" if newest is None else f" for {now - newest:.1f} s"
+                self.stale_md.content = f"### ⚠ STALE — no data{age}" if stale else "**live**"
+        self.updates += 1
+        if now - self._last_health >= 0.5:
+            self._last_health = now
+            stats = self.feed.stats() if hasattr(self.feed, "stats") else None
+            self.health_md.content = views.health_markdown(stats, tel, self.profile, now)
+        if self.overlay is not None and len(tel):
+            self.overlay.submit(tel)
+
+    def _update_scene(self, tel: Any, stale: bool) -> None:
+        row = views.last_row(tel)
+        if row is None:
+            return
+        d = views.robot_drawing(row, self.profile)
+        z = d.hip[1]
+        self.body.position = (0.0, 0.0, z)
+        self.body.wxyz = views.quat_pitch(d.pitch_rad)
+        self.body.color = (150, 150, 150) if stale else (60, 90, 160)
+        self.leg.points = np.array([[[0.0, 0.0, z], [d.toe[0], 0.0, d.toe[1]]]], np.float32)
+        self.tail.points = np.array(
+            [[[0.0, 0.0, z], [d.tail_tip[0], 0.0, d.tail_tip[1]]]], np.float32
+        )
+        self.tail_mass.position = (d.tail_tip[0], 0.0, d.tail_tip[1])
+        x_now = row["x_m"]
+        self.ticks.points = self._ticks(x_now if math.isfinite(x_now) else 0.0)
+        t = tel.t
+        i0 = int(np.searchsorted(t, t[-1] - TRACE_S))
+        idx = i0 + views.decimate_index(len(t) - i0, 300)
+        xs = tel.columns["x_m"][idx] - x_now
+        zs = tel.columns["z_m"][idx]
+        ok = np.isfinite(xs) & np.isfinite(zs)
+        xs, zs = xs[ok], zs[ok]
+        if xs.size >= 2:
+            pts = np.zeros((xs.size - 1, 2, 3), np.float32)
+            pts[:, 0, 0], pts[:, 0, 2] = xs[:-1], zs[:-1]
+            pts[:, 1, 0], pts[:, 1, 2] = xs[1:], zs[1:]
+            self.trace.points = pts
+        if self.overlay is not None:
+            ghost = self.overlay.ghost(tel)
+            if ghost is None:
+                self.ghost_leg.visible = False
+                self.ghost_body.visible = False
+            else:
+                g = views.robot_drawing(ghost, self.profile)
+                gx = float(ghost["x_m"]) - x_now
+                self.ghost_body.position = (gx, 0.0, g.hip[1])
+                self.ghost_body.wxyz = views.quat_pitch(g.pitch_rad)
+                self.ghost_leg.points = np.array(
+                    [[[gx, 0.0, g.hip[1]], [gx + g.toe[0], 0.0, g.toe[1]]]], np.float32
+                )
+                self.ghost_leg.visible = True
+                self.ghost_body.visible = True
+
+    def _update_plots(self, tel: Any) -> None:
+        s = views.time_series(tel, self.window_s, self.max_points)
+        if not s:
+            return
+        for key, (_title, series) in PLOTS.items():
+            self.plots[key].data = (s["t"], *(s[k] for k, _ in series), s["stance"])
+
+    def _update_analysis(self) -> None:
+        tel = self.feed.telemetry_window(self.analysis_window_s)
+        if len(tel) < 200:
+            return
+        from jerboa_lab.webui import template_panel
+
+        try:
+            result = template_panel.analyse(tel, self.profile)
+        except Exception as e:  # too little data, a fall... the panel says so, the page lives on
+            self.strides_md.content = f"*analysis unavailable: {e}*"
+            return
+        from jerboa_lab.webui.render import render
+
+        self.template_img.image = render(template_panel.figure, result)
+        table = result.table
+        self.strides_md.content = "**Last strides**\n\n" + views.stride_table_markdown(table)
+        xdot_star = result.gains.get("xdot_star")
+        self.tuning_md.content = "**Before / after the last gain change**\n\n" + views.before_after(
+            table, self.last_gain_change_t, xdot_star
+        )
+        if self.overlay is not None:
+            err = self.overlay.errors(table)
+            if err is not None and len(err["stride"]):
+                self.pred_plot.data = (
+                    err["stride"],
+                    err["apex_z"],
+                    err["speed_mean"],
+                    err["kappa"],
+                    err["beta_td"],
+                )

@@ -1,0 +1,50 @@
+"""Figures rendered in a worker process, so matplotlib never holds the dashboard's GIL.
+
+A template figure takes a few hundred milliseconds of matplotlib; drawn on the dashboard's own
+process it would stall the 25 Hz page updates each time. :func:`render` runs a module-level figure
+function in one spawned worker process (started on first use) and waits for the image there.
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing as mp
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+import numpy as np
+
+_pool: ProcessPoolExecutor | None = None
+_lock = threading.Lock()
+TIMEOUT_S = 60.0
+
+
+def _executor() -> ProcessPoolExecutor:
+    global _pool
+    with _lock:
+        if _pool is None:
+            _pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+            atexit.register(shutdown)
+        return _pool
+
+
+def render(fn: Callable[..., np.ndarray], *args: Any, in_process: bool = False) -> np.ndarray:
+    """``fn(*args)`` in the worker process (``in_process=True`` for tests)."""
+    if in_process:
+        return fn(*args)
+    try:
+        return _executor().submit(fn, *args).result(timeout=TIMEOUT_S)
+    except BrokenProcessPool:
+        shutdown()  # the worker died (killed, out of memory): a fresh one next time
+        raise
+
+
+def shutdown() -> None:
+    global _pool
+    with _lock:
+        if _pool is not None:
+            _pool.shutdown(wait=False, cancel_futures=True)
+            _pool = None

@@ -1,0 +1,98 @@
+"""The viser server, composed with the security guard: exact host/port, origin check, no share URL.
+
+viser silently moves to the next free port when the requested one is taken; a lab app must not
+(the printed URL and the allowed origins would be wrong), so :func:`open_server` checks the port
+first and again after viser bound, and raises :class:`PortInUseError` with a fix.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from dataclasses import dataclass, field
+from typing import Any
+
+from jerboa_lab.errors import ConfigError
+from jerboa_lab.webui.security import ConnectionGuard, allowed_hosts, new_token
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8080
+
+
+class PortInUseError(ConfigError):
+    """The requested port is taken (viser would silently pick another one)."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        super().__init__(
+            f"port {port} on {host} is already in use (another dashboard?): stop it, or pass "
+            f"--port {port + 1}"
+        )
+
+
+def port_free(host: str, port: int) -> bool:
+    """True if a TCP listener could bind ``host:port`` right now."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with contextlib.closing(socket.socket(family, socket.SOCK_STREAM)) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(host: str = DEFAULT_HOST) -> int:
+    """A currently free port (for tests and benchmarks)."""
+    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class WebServer:
+    """A running viser server with its guard and control token."""
+
+    viser: Any
+    guard: ConnectionGuard
+    token: str
+    host: str
+    port: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def url(self) -> str:
+        shown = "127.0.0.1" if self.host in ("0.0.0.0", "::") else self.host
+        if ":" in shown:
+            shown = f"[{shown}]"
+        return f"http://{shown}:{self.port}"
+
+    def stop(self) -> None:
+        with contextlib.suppress(Exception):
+            self.viser.stop()
+
+
+def open_server(
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    *,
+    token: str | None = None,
+    label: str = "Jerboa Lab",
+    allow_hosts: tuple[str, ...] = (),
+) -> WebServer:
+    """Start viser on exactly ``host:port`` with the origin guard installed and sharing blocked."""
+    import viser
+
+    if not 0 < port < 65536:
+        raise ConfigError(f"--port {port}: choose a port between 1 and 65535")
+    if not port_free(host, port):
+        raise PortInUseError(host, port)
+    try:
+        srv = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+    except OSError as e:
+        raise ConfigError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+    if srv.get_port() != port:  # lost a race: viser moved on
+        srv.stop()
+        raise PortInUseError(host, port)
+    guard = ConnectionGuard(srv, allowed_hosts(host, port, allow_hosts)).install()
+    return WebServer(srv, guard, token or new_token(), host, port)

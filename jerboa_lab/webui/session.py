@@ -1,0 +1,111 @@
+"""Composition of a whole dashboard session: feed + control path + server + views, and its life.
+
+Used by ``jerboa-lab demo`` and ``jerboa-lab dashboard``. :class:`DashboardSession` starts things in
+an order that never leaves a half-guarded server: the server (with its origin guard) and the
+control path exist before any view that could call them, and everything stops in reverse.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from jerboa_lab.model.profile import Profile
+from jerboa_lab.webui.server import DEFAULT_HOST, DEFAULT_PORT, open_server
+
+SAFETY_BANNER = (
+    "A software e-stop does not replace the robot's hardware kill switch: keep it within reach."
+)
+
+
+@dataclass
+class DashboardSession:
+    """A running dashboard. ``feed``: live source or replay; ``control_bus``: None = read-only."""
+
+    profile: Profile
+    feed: Any
+    control_bus: Any = None
+    host: str = DEFAULT_HOST
+    port: int = DEFAULT_PORT
+    token: str | None = None
+    overlay: bool = True
+    compare_paths: Sequence[str | Path] = ()
+    simulate_panel: bool = True
+    label: str = "Jerboa Lab"
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def start(self) -> DashboardSession:
+        from jerboa_lab.webui.app import LabApp
+        from jerboa_lab.webui.control import ControlPath
+        from jerboa_lab.webui.dashboard import Dashboard
+        from jerboa_lab.webui.overlay import Overlay
+
+        self.web = open_server(self.host, self.port, token=self.token, label=self.label)
+        self.closers.append(self.web.stop)
+        self.control = None
+        if self.control_bus is not None:
+            self.control = ControlPath(self.control_bus, self.profile, self.web.token).start()
+            self.closers.append(self.control.close)
+        holder: dict[str, Any] = {}
+        self.app = LabApp(
+            self.web,
+            self.profile,
+            self.control,
+            status=lambda: holder["dash"].status() if "dash" in holder else (None, None),
+        )
+        self.closers.append(self.app.stop)
+        ov = Overlay(self.profile) if self.overlay else None
+        self.dashboard = Dashboard(self.app, self.feed, self.profile, overlay=ov)
+        holder["dash"] = self.dashboard
+        if self.control is None:
+            self.web.viser.gui.add_markdown(
+                "**Read-only session** (replay or no bus to send on): no robot controls.", order=0.0
+            )
+        from jerboa_lab.webui.compare import CompareView
+
+        self.compare = CompareView(
+            self.app, self.profile, paths=self.compare_paths, simulate=self.simulate_panel
+        )
+        self.dashboard.start()
+        self.closers.append(self.dashboard.stop)
+        self.closers.append(self.compare.stop)
+        return self
+
+    def arm_locally(self) -> None:
+        """Arm the robot as the app itself (the demo's simulated robot only)."""
+        from jerboa_lab.webui.control import Caller
+
+        assert self.control is not None
+        self.control.arm(Caller.local(self.web.token))
+
+    def announce(self, out: TextIO = sys.stdout, extra: Sequence[str] = ()) -> None:
+        lines = [
+            "",
+            f"  Jerboa Lab dashboard:  {self.web.url}",
+            f"  control token:         {self.web.token}"
+            if self.control is not None
+            else "  (read-only: no controls)",
+            *extra,
+            f"  {SAFETY_BANNER}",
+            "  Ctrl-C to quit.",
+            "",
+        ]
+        print("\n".join(lines), file=out, flush=True)
+
+    def wait(
+        self, duration_s: float | None = None, alive: Callable[[], bool] = lambda: True
+    ) -> None:
+        end = None if duration_s is None else time.monotonic() + duration_s
+        while alive() and (end is None or time.monotonic() < end):
+            time.sleep(0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
+
+    def stop(self) -> None:
+        while self.closers:
+            fn = self.closers.pop()
+            with contextlib.suppress(Exception):
+                fn()

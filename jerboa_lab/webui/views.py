@@ -1,0 +1,290 @@
+"""Pure view computations of the dashboard: robot drawing, plot series, health and tuning text.
+
+No viser here: everything is arrays in, arrays or text out, so it is tested with numbers.
+Geometry follows docs/conventions (x forward, z up, seen from the robot's right side, angles
+CCW positive): toe = hip + L (sin θs, −cos θs) with θs = θ1 + φ1; the tail points aft at φ2 = 0,
+so its tip is hip + ρt (−cos(φ1+φ2), −sin(φ1+φ2)).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from jerboa_lab.model.profile import MOTORS, Profile
+
+CURRENT_CONTINUOUS_A = 10.0  # the paper: about 10 A (1 N*m) continuous per motor
+TEMP_WARN_C = 60.0
+TEMP_LIMIT_C = 80.0
+STALE_AFTER_S = 1.0
+
+
+# ------------------------------------------------------------------------------------- geometry
+@dataclass(frozen=True)
+class RobotDrawing:
+    """Points of the robot in the sagittal plane (x, z), hip at the origin."""
+
+    hip: tuple[float, float]
+    toe: tuple[float, float]
+    tail_tip: tuple[float, float]
+    pitch_rad: float
+    leg_length_m: float
+    stance: bool
+
+
+def leg_length(z_m: float, theta_s_rad: float, rho_l: float) -> float:
+    """Leg length: the rest length in flight, z / cos θs when the toe would be below ground."""
+    c = math.cos(theta_s_rad)
+    if not math.isfinite(z_m) or c <= 1e-3:
+        return rho_l
+    return float(min(rho_l, max(0.0, z_m / c)))
+
+
+def robot_drawing(row: Mapping[str, float], profile: Profile) -> RobotDrawing:
+    """The robot at one telemetry sample (``row`` holds z_m, theta1_rad, phi1_rad, phi2_rad)."""
+    z = float(row["z_m"])
+    phi1 = float(row["phi1_rad"])
+    theta_s = float(row["theta1_rad"]) + phi1
+    a_tail = phi1 + float(row["phi2_rad"])
+    rho_l = profile.robot.leg_length_m
+    rho_t = profile.robot.tail_length_m
+    L = leg_length(z, theta_s, rho_l)
+    toe = (L * math.sin(theta_s), z - L * math.cos(theta_s))
+    tail = (-rho_t * math.cos(a_tail), z - rho_t * math.sin(a_tail))
+    return RobotDrawing((0.0, z), toe, tail, phi1, L, rho_l - 1e-4 > L)
+
+
+def quat_pitch(phi_rad: float) -> tuple[float, float, float, float]:
+    """wxyz quaternion of a CCW pitch seen from the right side (a rotation about −y)."""
+    return (math.cos(phi_rad / 2), 0.0, -math.sin(phi_rad / 2), 0.0)
+
+
+# ------------------------------------------------------------------------------------- series
+def decimate_index(n: int, max_points: int) -> np.ndarray:
+    """Evenly spaced sample indices (always including the newest) to at most ``max_points``."""
+    if n <= max_points:
+        return np.arange(n)
+    step = math.ceil(n / max_points)
+    return np.arange(n - 1, -1, -step)[::-1]
+
+
+def last_row(tel: Any) -> dict[str, float] | None:
+    """The newest sample whose kinematic state is known, as a dict of floats."""
+    if not len(tel):
+        return None
+    valid = tel.columns.get("valid")
+    idx = np.flatnonzero(valid) if valid is not None else np.arange(len(tel))
+    if not idx.size:
+        return None
+    i = int(idx[-1])
+    return {k: float(v[i]) for k, v in tel.columns.items()}
+
+
+def newest_unix(tel: Any) -> float | None:
+    """Absolute time of the newest sample, or None if empty."""
+    if not len(tel):
+        return None
+    return float(tel.meta.t0_unix + tel.t[-1])
+
+
+def time_series(tel: Any, window_s: float, max_points: int = 400) -> dict[str, np.ndarray]:
+    """The plotted series of the newest ``window_s``: x is seconds relative to now (<= 0)."""
+    t = tel.t
+    if not len(t):
+        return {}
+    i0 = int(np.searchsorted(t, t[-1] - window_s))
+    idx = i0 + decimate_index(len(t) - i0, max_points)
+    c = tel.columns
+
+    def col(name: str) -> np.ndarray:
+        a = c.get(name)
+        return np.full(idx.size, np.nan) if a is None else a[idx].astype(np.float64)
+
+    mode = col("mode")
+    return {
+        "t": t[idx] - t[-1],
+        "z_m": col("z_m"),
+        "theta_s_rad": col("theta1_rad") + col("phi1_rad"),
+        "td_angle_cmd_rad": col("td_angle_cmd_rad"),
+        "phi1_rad": col("phi1_rad"),
+        "phi2_rad": col("phi2_rad"),
+        "tau_hip_nm": col("tau_hip_nm"),
+        "tau_hip_cmd_nm": col("tau_hip_cmd_nm"),
+        "tau_tail_nm": col("tau_tail_nm"),
+        "tau_tail_cmd_nm": col("tau_tail_cmd_nm"),
+        "stance": (mode == 1).astype(np.float64),
+    }
+
+
+# ------------------------------------------------------------------------------------- health
+def _fmt_bytes(n: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000  # type: ignore[assignment]
+    return f"{n} B"
+
+
+def motor_warnings(tel: Any) -> list[str]:
+    """Thermal warnings: temperature near the limit, or RMS current above the continuous rating."""
+    out = []
+    for m in MOTORS:
+        temp = tel.columns.get(f"temp_{m}_c")
+        cur = tel.columns.get(f"current_{m}_a")
+        if temp is not None and len(temp) and np.isfinite(temp[-1]) and temp[-1] >= TEMP_WARN_C:
+            out.append(f"{m}: {temp[-1]:.0f} °C (limit {TEMP_LIMIT_C:.0f} °C)")
+        if cur is not None and len(cur):
+            c = cur[np.isfinite(cur)]
+            if c.size:
+                rms = float(np.sqrt(np.mean(c**2)))
+                if rms > CURRENT_CONTINUOUS_A:
+                    out.append(f"{m}: {rms:.1f} A rms > {CURRENT_CONTINUOUS_A:.0f} A continuous")
+    return out
+
+
+def health_markdown(stats: Any, tel: Any, profile: Profile, now: float | None = None) -> str:
+    """The Health tab: rates, load, drops, last-seen ages, recording, battery, faults, motors."""
+    now = time.time() if now is None else now
+    lines = []
+    newest = newest_unix(tel)
+    age = now - newest if newest is not None else math.inf
+    if age > STALE_AFTER_S:
+        lines.append(
+            f"### ⚠ STALE: no data for {age:.1f} s" if math.isfinite(age) else "### ⚠ NO DATA"
+        )
+    if stats is not None:
+        lines.append(
+            f"**{getattr(stats, 'frames_per_s', 0.0):,.0f} frames/s** · bus load "
+            f"{getattr(stats, 'bus_load_pct', 0.0):.1f} % "
+            f"(≤ {getattr(stats, 'bus_load_max_pct', 0.0):.1f} % with stuffing) · "
+            f"overflow {getattr(stats, 'overflow', 0)}"
+        )
+        rec = getattr(stats, "recording_path", None)
+        if rec:
+            lines.append(
+                f"Recording `{rec}` · {_fmt_bytes(int(getattr(stats, 'recording_bytes', 0)))}"
+            )
+        else:
+            lines.append("Not recording")
+        if getattr(stats, "source_error", None):
+            lines.append(f"**Source error:** {stats.source_error}")
+        per_id = getattr(stats, "per_id", {}) or {}
+        if per_id:
+            lines.append("\n| ID | message | drops | last seen |\n|---|---|---|---|")
+            for fid in sorted(per_id):
+                s = per_id[fid]
+                last = getattr(s, "last_t", math.nan)
+                ago = now - last if math.isfinite(last) else math.inf
+                ago_txt = (
+                    f"{ago * 1000:.0f} ms"
+                    if ago < 10
+                    else ("never" if not math.isfinite(ago) else f"{ago:.0f} s")
+                )
+                lines.append(
+                    f"| 0x{fid:03X} | {getattr(s, 'name', '') or '?'} | {getattr(s, 'dropped', 0)} | {ago_txt} |"
+                )
+    row = last_row(tel)
+    if row is not None:
+        bat = tel.columns.get("battery_v")
+        bv = float(bat[-1]) if bat is not None and len(bat) else math.nan
+        faults = int(tel.columns["faults"][-1]) if "faults" in tel.columns and len(tel) else -1
+        from jerboa_lab.model.frames import Fault
+
+        fault_txt = (
+            "unknown"
+            if faults < 0
+            else (
+                "none"
+                if faults == 0
+                else ", ".join(
+                    f.name.lower()
+                    for f in Fault
+                    if faults & f  # type: ignore[operator]
+                )
+            )
+        )
+        lines.append(f"\nBattery **{bv:.2f} V** · faults: **{fault_txt}**")
+        temps = " · ".join(f"{m} {row.get(f'temp_{m}_c', math.nan):.0f} °C" for m in MOTORS)
+        lines.append(f"Motors: {temps}")
+    for w in motor_warnings(tel):
+        lines.append(f"- ⚠ **{w}**")
+    return "\n\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------- tuning
+def before_after(
+    strides: Any, t_change: float | None, xdot_star: float | None, n_before: int = 10
+) -> str:
+    """Before/after statistics of the strides around the last gain change (a markdown table).
+
+    ``strides`` is a stride table (pandas, columns per docs/strides.md) whose ``t_td`` is on the
+    same clock as ``t_change`` (seconds of the telemetry table).
+    """
+    if strides is None or len(strides) == 0:
+        return "*no strides yet*"
+    df = strides[strides["valid"].astype(bool)] if "valid" in strides else strides
+    if t_change is None:
+        groups = {"last strides": df.tail(n_before)}
+    else:
+        groups = {
+            "before": df[df["t_td"] < t_change].tail(n_before),
+            "since change": df[df["t_td"] >= t_change],
+        }
+    out = [
+        "| | n | apex z (m) | κ mean ± std | speed err (m/s) | a1 peak | a2 peak |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, g in groups.items():
+        if len(g) == 0:
+            out.append(f"| {label} | 0 | | | | | |")
+            continue
+        kappa = g["kappa"].to_numpy(float)
+        speed_err = (
+            float(np.nanmean(g["speed_mean"].to_numpy(float) - xdot_star))
+            if xdot_star is not None
+            else math.nan
+        )
+        a1 = float(np.nanmax(np.abs(g[["a1_td", "a1_lo"]].to_numpy(float))))
+        a2 = float(np.nanmax(np.abs(g[["a2_td", "a2_lo"]].to_numpy(float))))
+        out.append(
+            f"| {label} | {len(g)} | {np.nanmean(g['apex_z']):.3f} | "
+            f"{np.nanmean(kappa):.3f} ± {np.nanstd(kappa):.3f} | {speed_err:+.3f} | "
+            f"{a1:.4f} | {a2:.4f} |"
+        )
+    return "\n".join(out)
+
+
+def stride_table_markdown(strides: Any, n: int = 8) -> str:
+    """The last ``n`` strides as a markdown table."""
+    if strides is None or len(strides) == 0:
+        return "*no strides yet*"
+    cols = [
+        ("stride", "{:.0f}"),
+        ("t_td", "{:.2f}"),
+        ("stance_s", "{:.3f}"),
+        ("flight_s", "{:.3f}"),
+        ("apex_z", "{:.3f}"),
+        ("kappa", "{:.3f}"),
+        ("speed_mean", "{:.2f}"),
+        ("beta_td", "{:.3f}"),
+        ("valid", "{}"),
+    ]
+    cols = [(c, f) for c, f in cols if c in strides]
+    head = "| " + " | ".join(c for c, _ in cols) + " |"
+    sep = "|" + "---|" * len(cols)
+    rows = []
+    for _, r in strides.tail(n).iterrows():
+        cells = []
+        for c, f in cols:
+            v = r[c]
+            try:
+                cells.append(f.format(v))
+            except (TypeError, ValueError):
+                cells.append(str(v))
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join([head, sep, *rows])

@@ -1,0 +1,128 @@
+"""Helpers of the browser tests: run a jerboa-lab command on a free port, drive headless chromium."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
+
+
+def have_browser() -> bool:
+    try:
+        import playwright  # noqa: F401
+    except ImportError:
+        return False
+    return os.path.exists(CHROMIUM)
+
+
+class Running:
+    """A jerboa-lab subprocess and what it printed."""
+
+    def __init__(self, proc: subprocess.Popen, port: int, log_path: Path):
+        self.proc = proc
+        self.port = port
+        self.log_path = log_path
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def token(self, timeout_s: float = 30.0) -> str:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = re.search(r"control token:\s+(\S+)", self.output())
+            if m:
+                return m.group(1)
+            if self.proc.poll() is not None:
+                raise AssertionError(f"jerboa-lab exited early:\n{self.output()}")
+            time.sleep(0.1)
+        raise AssertionError(f"no token printed:\n{self.output()}")
+
+    def wait_ready(self, timeout_s: float = 40.0) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if "Jerboa Lab dashboard:" in self.output():
+                return
+            if self.proc.poll() is not None:
+                raise AssertionError(f"jerboa-lab exited early:\n{self.output()}")
+            time.sleep(0.1)
+        raise AssertionError(f"dashboard did not start:\n{self.output()}")
+
+
+@contextmanager
+def jerboa_lab(args: Sequence[str], port: int, tmp: Path):
+    log_path = tmp / f"jerboa-lab-{port}.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "jerboa_lab", *args, "--port", str(port)],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            cwd=tmp,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+    run = Running(proc, port, log_path)
+    try:
+        run.wait_ready()
+        yield run
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+
+@contextmanager
+def browser_page(width: int = 1600, height: int = 1000):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = b.new_page(viewport={"width": width, "height": height})
+            yield page
+        finally:
+            b.close()
+
+
+def screenshot(page, name: str) -> Path:
+    ARTIFACTS.mkdir(exist_ok=True)
+    p = ARTIFACTS / f"{name}.png"
+    page.screenshot(path=str(p))
+    return p
+
+
+def text_of(page, pattern: str, timeout_s: float = 60.0) -> str:
+    """The first body text match of a regex (waits for it)."""
+    end = time.monotonic() + timeout_s
+    rx = re.compile(pattern)
+    while time.monotonic() < end:
+        m = rx.search(page.inner_text("body"))
+        if m:
+            return m.group(0)
+        time.sleep(0.5)
+    shot = screenshot(page, "failed-" + re.sub(r"\W+", "_", pattern)[:40])
+    raise AssertionError(f"page never showed /{pattern}/ (screenshot {shot})")

@@ -1,0 +1,83 @@
+"""Test doubles: a bus whose 'firmware' answers GainSet like the robot's controller."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+from jerboa_lab.model.frames import AckStatus
+from jerboa_lab.model.profile import Profile
+
+
+class FakeRobotBus:
+    """Records every frame sent; answers GainSet with GainAck per a few configurable rules."""
+
+    def __init__(
+        self,
+        profile: Profile,
+        *,
+        answer: bool = True,
+        delay_s: float = 0.0,
+        require_armed: bool = False,
+        clamp: Mapping[str, float] | None = None,
+        wrong_seq: bool = False,
+    ) -> None:
+        self.profile = profile
+        self.sent: list[tuple[float, str, dict[str, float]]] = []
+        self.listeners: list[tuple[set[str], Callable[[str, Any, Mapping[str, Any]], None]]] = []
+        self.answer = answer
+        self.delay_s = delay_s
+        self.require_armed = require_armed
+        self.clamp = dict(clamp or {})
+        self.wrong_seq = wrong_seq
+        self.armed = False
+        self.gains = profile.default_gains()
+        self._lock = threading.Lock()
+
+    # the LiveBusSource surface the control path uses
+    def add_listener(self, names: Iterable[str], callback: Callable[..., None]) -> None:
+        self.listeners.append((set(names), callback))
+
+    def send(self, name: str, signals: Mapping[str, float]) -> None:
+        with self._lock:
+            self.sent.append((time.monotonic(), name, dict(signals)))
+        if name == "Arm":
+            self.armed = bool(signals["arm"])
+        elif name == "EStop":
+            self.armed = False
+        elif name == "GainSet" and self.answer:
+            if self.delay_s:
+                threading.Timer(self.delay_s, self._ack, args=(dict(signals),)).start()
+            else:
+                self._ack(dict(signals))
+
+    def names(self) -> list[str]:
+        with self._lock:
+            return [n for _, n, _ in self.sent]
+
+    def count(self, name: str) -> int:
+        return self.names().count(name)
+
+    def _emit(self, name: str, signals: Mapping[str, Any]) -> None:
+        for names, cb in self.listeners:
+            if name in names:
+                cb(name, time.time(), signals)
+
+    def _ack(self, s: dict[str, float]) -> None:
+        spec = self.profile.gain_by_id(int(s["param"]))
+        seq = (int(s["seq"]) + 1) % 256 if self.wrong_seq else int(s["seq"])
+        if spec is None:
+            status, value = AckStatus.UNKNOWN_PARAM, float("nan")
+        elif self.require_armed and not self.armed:
+            status, value = AckStatus.REJECTED_NOT_ARMED, self.gains[spec.name]
+        elif spec.name in self.clamp and s["value"] > self.clamp[spec.name]:
+            status, value = AckStatus.CLAMPED, self.clamp[spec.name]
+            self.gains[spec.name] = value
+        else:
+            status, value = AckStatus.APPLIED, float(s["value"])
+            self.gains[spec.name] = value
+        self._emit(
+            "GainAck", {"param": s["param"], "seq": seq, "status": int(status), "value": value}
+        )

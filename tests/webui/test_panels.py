@@ -1,0 +1,150 @@
+"""Overlay, compare, replay and the dashboard loop on simulated data (no browser)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from jerboa_lab.model.profile import load_profile
+from jerboa_lab.webui.compare import (
+    Entry,
+    SimRequest,
+    composition,
+    entry_from_telemetry,
+    group_key,
+    groups_of,
+    run_simulation,
+    summary_markdown,
+)
+from jerboa_lab.webui.overlay import Overlay, state_at, touchdowns
+from jerboa_lab.webui.replay import ReplayFeed
+from jerboa_lab.webui.template_panel import gains_in_force, stride_phase
+
+
+@pytest.fixture(scope="module")
+def profile():
+    return load_profile()
+
+
+@pytest.fixture(scope="module")
+def sim_tel(profile):
+    """Telemetry of a headless point-mass run, through bus frames (as a recording would be)."""
+    return run_simulation(SimRequest(body="point-mass", n_strides=12), profile)
+
+
+def test_touchdowns_are_flight_to_stance_edges(sim_tel):
+    mode = sim_tel.columns["mode"]
+    tds = touchdowns(sim_tel)
+    assert tds.size >= 10
+    assert np.all(mode[tds] == 1) and np.all(mode[tds - 1] == 2)
+
+
+def test_state_at_touchdown_puts_the_toe_on_the_ground(sim_tel, profile):
+    i = int(touchdowns(sim_tel)[3])
+    s = state_at(sim_tel, i, profile)
+    th_s = s.theta1 + s.phi1
+    assert s.in_contact and s.theta2 <= profile.robot.leg_length_m
+    assert s.z - s.theta2 * math.cos(th_s) == pytest.approx(0.0, abs=1e-9)
+    assert s.toe_x == pytest.approx(s.x + s.theta2 * math.sin(th_s))
+    assert s.zdot < 0  # falling at touchdown
+
+
+def test_overlay_predicts_the_simulators_own_stride(sim_tel, profile):
+    """Predicting a simulated robot from its own touchdown state must be close to what it did."""
+    ov = Overlay(profile)
+    part = sim_tel.slice(0, int(touchdowns(sim_tel)[6]) + 1)
+    assert ov.submit(part)
+    deadline = time.monotonic() + 60
+    while not ov.predictions and time.monotonic() < deadline and ov.failures == 0:
+        time.sleep(0.05)
+    assert ov.failures == 0 and len(ov.predictions) == 1, ov.last_error
+    assert not ov.submit(part)  # the same touchdown is not predicted twice
+    from jerboa_lab.webui.template_panel import analyse
+
+    table = analyse(sim_tel, profile).table
+    err = ov.errors(table)
+    assert err is not None and err["stride"].size == 1
+    assert abs(err["apex_z"][0]) < 0.01  # m
+    assert abs(err["kappa"][0]) < 0.15
+    ghost = ov.ghost(sim_tel.slice(0, int(touchdowns(sim_tel)[6]) + 40))
+    assert ghost is not None and 0.0 < ghost["z_m"] < 0.2
+
+
+def test_gains_in_force_and_stride_phase(sim_tel, profile):
+    g = gains_in_force(sim_tel, profile)
+    assert g["k_t"] == pytest.approx(profile.gains["k_t"].default, rel=1e-6)
+    td = np.array([0.0, 1.0, 3.0])
+    k, ph = stride_phase(np.array([-0.5, 0.0, 0.5, 2.0, 3.5]), td)
+    assert list(k) == [-1, 0, 0, 1, -1]
+    assert ph[1:4] == pytest.approx([0.0, 0.5, 0.5])
+    assert np.isnan(ph[0]) and np.isnan(ph[4])
+
+
+def test_compare_groups_and_composition(sim_tel, profile):
+    a = entry_from_telemetry(sim_tel, profile, "a.mcap")
+    b = entry_from_telemetry(sim_tel, profile, "b.mcap", body="vertical", tail_mass_kg=0.1)
+    assert a.body == "point-mass"  # read from the ControllerState body signal
+    assert group_key(b, "tail mass") == "tail 100 g"
+    assert group_key(a, "gain k_t").startswith("k_t = ")
+    groups = groups_of([a, b], "body")
+    assert set(groups) == {"point-mass", "vertical"}
+    comp = composition(groups["point-mass"], profile, n_strides=5)
+    assert comp is not None and comp.n_strides == 5
+    # chi is defined in stance only: the mean is finite at the start and NaN late in flight
+    mid = int(np.searchsorted(comp.t, comp.stance_s / 2))
+    assert np.isfinite(comp.mean["chi_m"][mid]) and np.isnan(comp.mean["chi_m"][-1])
+    assert 0.05 < comp.stance_s < 0.2
+    assert np.nanmax(comp.mean["chi_m"]) > 0.005  # the leg compresses by millimetres
+    # the vertical template's prediction from the measured TD rate has the same stance depth
+    ratio = np.nanmax(comp.prediction["chi_m"]) / np.nanmax(comp.mean["chi_m"])
+    assert 0.5 < ratio < 2.0
+    md = summary_markdown(groups)
+    assert md.count("\n") == 3 and "| point-mass | 1 |" in md
+
+
+def test_composition_of_nothing_is_none(profile):
+    import pandas as pd
+
+    empty = Entry("x", None, pd.DataFrame(), {}, np.zeros(0))
+    assert composition([empty], profile) is None
+
+
+def test_replay_feed_plays_at_speed(sim_tel):
+    feed = ReplayFeed(sim_tel, speed=4.0)
+    time.sleep(0.5)
+    w = feed.telemetry_window(1.0)
+    assert len(w) > 0
+    pos = float(w.t[-1]) - float(sim_tel.t[0])
+    assert 1.5 <= pos <= 3.5  # about 0.5 s x 4
+    assert float(w.t[-1]) - float(w.t[0]) <= 1.0 + 1e-9
+    newest = w.meta.t0_unix + w.t[-1]
+    assert abs(newest - time.time()) < 0.2  # the newest sample is "now" while playing
+    assert sim_tel.meta.t0_unix != w.meta.t0_unix  # the source table is not modified
+    with pytest.raises(ValueError):
+        ReplayFeed(sim_tel, speed=0)
+
+
+def test_dashboard_update_pushes_the_feed(sim_tel, profile):
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.dashboard import PLOTS, Dashboard
+    from jerboa_lab.webui.server import free_port, open_server
+
+    feed = ReplayFeed(sim_tel, speed=1.0)
+    web = open_server(port=free_port())
+    try:
+        app = LabApp(web, profile, None)
+        dash = Dashboard(app, feed, profile, overlay=None)
+        time.sleep(1.0)
+        dash.update()
+        z = dash.plots["height"].data
+        assert len(z) == len(PLOTS["height"][1]) + 2  # t, z, stance
+        assert z[0][-1] == 0.0 and np.nanmax(z[1]) < 0.2
+        assert "newest frame:" in dash.clock_md.content
+        assert dash.body.position[2] == pytest.approx(z[1][-1], abs=0.01)
+        assert dash.stale_md.content == "**live**"
+        app.stop()
+    finally:
+        web.stop()

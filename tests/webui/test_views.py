@@ -1,0 +1,154 @@
+"""The dashboard's pure view computations: geometry, decimation, health, tuning statistics."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jerboa_lab.model.profile import load_profile
+from jerboa_lab.model.telemetry import COLUMNS, Telemetry, TelemetryMeta, empty_column
+from jerboa_lab.webui import views
+
+
+@pytest.fixture(scope="module")
+def profile():
+    return load_profile()
+
+
+def table(n: int, **cols) -> Telemetry:
+    c = {col.name: empty_column(col.name, n) for col in COLUMNS}
+    c["t_s"] = np.arange(n) / 500.0
+    c["valid"] = np.ones(n, bool)
+    for k, v in cols.items():
+        c[k] = np.broadcast_to(np.asarray(v, dtype=c[k].dtype), (n,)).copy()
+    return Telemetry(c, TelemetryMeta(t0_unix=1000.0, rate_hz=500.0))
+
+
+def rotate(q, v):
+    w, x, y, z = q
+    u = np.array([x, y, z])
+    v = np.asarray(v, float)
+    return v + 2 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_leg_in_stance_reaches_the_ground(profile):
+    rho = profile.robot.leg_length_m
+    theta_s = 0.2
+    z = 0.9 * rho * math.cos(theta_s)  # compressed: the hip is lower than a full leg reaches
+    d = views.robot_drawing(
+        {"z_m": z, "theta1_rad": 0.15, "phi1_rad": 0.05, "phi2_rad": 0.0}, profile
+    )
+    assert d.stance and d.leg_length_m == pytest.approx(0.9 * rho)
+    assert d.toe[1] == pytest.approx(0.0, abs=1e-12)  # toe on the ground
+    assert d.toe[0] > 0  # positive angle: toe ahead of the hip
+    assert d.toe[0] == pytest.approx(0.9 * rho * math.sin(theta_s))
+
+
+def test_leg_in_flight_has_rest_length_and_tail_points_aft(profile):
+    rho_l, rho_t = profile.robot.leg_length_m, profile.robot.tail_length_m
+    d = views.robot_drawing(
+        {"z_m": 0.3, "theta1_rad": 0.0, "phi1_rad": 0.0, "phi2_rad": 0.0}, profile
+    )
+    assert not d.stance and d.leg_length_m == rho_l
+    assert d.toe == pytest.approx((0.0, 0.3 - rho_l))
+    assert d.tail_tip == pytest.approx((-rho_t, 0.3))
+    # turning the tail CCW by 90 degrees from aft (-x) points it straight down (-z)
+    d2 = views.robot_drawing(
+        {"z_m": 0.3, "theta1_rad": 0.0, "phi1_rad": 0.0, "phi2_rad": math.pi / 2}, profile
+    )
+    assert d2.tail_tip == pytest.approx((0.0, 0.3 - rho_t), abs=1e-12)
+
+
+def test_pitch_quaternion_is_ccw_seen_from_the_right(profile):
+    phi = 0.3  # nose up
+    q = views.quat_pitch(phi)
+    nose = rotate(q, [1.0, 0.0, 0.0])
+    assert nose == pytest.approx([math.cos(phi), 0.0, math.sin(phi)])
+    assert np.linalg.norm(q) == pytest.approx(1.0)
+
+
+def test_decimate_keeps_newest_and_bounds_points():
+    for n, m in [(10, 400), (1000, 400), (2501, 400), (7, 3)]:
+        idx = views.decimate_index(n, m)
+        assert idx.size <= max(m, 1) and idx[-1] == n - 1
+        assert np.all(np.diff(idx) > 0)
+    assert np.array_equal(views.decimate_index(5, 10), np.arange(5))
+
+
+def test_time_series_window_and_stance(profile):
+    n = 3000
+    mode = np.where((np.arange(n) // 100) % 2 == 0, 1, 2)
+    tel = table(n, mode=mode)
+    tel.columns["z_m"] = np.linspace(0.1, 0.2, n)
+    s = views.time_series(tel, 2.0, 200)
+    assert s["t"][-1] == 0.0 and s["t"][0] >= -2.0 - 1e-9
+    assert len(s["t"]) <= 200
+    assert s["z_m"][-1] == pytest.approx(0.2)
+    i = np.searchsorted(tel.t, tel.t[-1] + s["t"])
+    assert np.array_equal(s["stance"], (mode[i] == 1).astype(float))
+
+
+def test_health_goes_stale_and_warns_on_heat(profile):
+    tel = table(500, temp_hip_left_c=70.0, battery_v=24.5, faults=0, mode=1)
+    newest = tel.meta.t0_unix + tel.t[-1]
+    fresh = views.health_markdown(None, tel, profile, now=newest + 0.1)
+    assert "STALE" not in fresh and "24.50 V" in fresh and "faults: **none**" in fresh
+    assert "hip_left: 70 °C" in fresh
+    stale = views.health_markdown(None, tel, profile, now=newest + 3.0)
+    assert "STALE: no data for 3.0 s" in stale
+    hot = table(500, current_tail_a_a=11.0)
+    assert any("tail_a" in w and "A rms" in w for w in views.motor_warnings(hot))
+    cool = table(500, current_tail_a_a=9.0, temp_tail_a_c=40.0)
+    assert views.motor_warnings(cool) == []
+
+
+def test_health_lists_drops_and_recording(profile):
+    from jerboa_lab.ingest.accounting import BusStats, IdStats
+
+    now = time.time()
+    st = BusStats(
+        frames_per_s=5000.0,
+        bus_load_pct=42.0,
+        bus_load_max_pct=50.0,
+        per_id={256: IdStats(256, "Boom", last_t=now - 0.02, dropped=3)},
+        recording_path="/tmp/x.mcap",
+        recording_bytes=2_500_000,
+    )
+    md = views.health_markdown(st, table(10), profile, now=now)
+    assert "5,000 frames/s" in md and "42.0 %" in md
+    assert "| 0x100 | Boom | 3 | 20 ms |" in md
+    assert "`/tmp/x.mcap` · 2.5 MB" in md
+
+
+def test_before_after_statistics():
+    rng = np.random.default_rng(1)
+    n = 20
+    df = pd.DataFrame(
+        {
+            "t_td": np.arange(n) * 0.25,
+            "apex_z": np.r_[np.full(10, 0.11), np.full(10, 0.13)],
+            "kappa": rng.normal(1.0, 0.02, n),
+            "speed_mean": np.r_[np.full(10, 0.25), np.full(10, 0.32)],
+            "a1_td": rng.normal(0, 1e-3, n),
+            "a1_lo": rng.normal(0, 1e-3, n),
+            "a2_td": rng.normal(0, 1e-3, n),
+            "a2_lo": rng.normal(0, 1e-3, n),
+            "valid": True,
+        }
+    )
+    md = views.before_after(df, t_change=2.5, xdot_star=0.3)
+    rows = {
+        r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]]
+        for r in md.splitlines()[2:]
+    }
+    assert rows["before"][0] == "10" and rows["since change"][0] == "10"
+    assert rows["before"][1] == "0.110" and rows["since change"][1] == "0.130"
+    k_after = df["kappa"][10:]
+    assert rows["since change"][2] == f"{k_after.mean():.3f} ± {k_after.std(ddof=0):.3f}"
+    assert rows["before"][3] == "-0.050" and rows["since change"][3] == "+0.020"
+    a2 = np.abs(df[["a2_td", "a2_lo"]][:10].to_numpy()).max()
+    assert rows["before"][5] == f"{a2:.4f}"
