@@ -4,15 +4,22 @@ The whole command runs in-process (``jerboa_lab.cli.main``, after one warm-up ru
 start-up and imports are left out and reported once, separately, from a fresh process); the
 real-time factor is simulated seconds / CPU seconds of the process (one core's work: the machine
 is shared, so wall time is reported beside it). Beside it, measured in
-the same run: the physics + controller alone (``headless.simulate``), our array frame generation,
-and the reference for that stage: cantools encoding the same frames one message at a time.
+the same run: the reference, physics + controller alone (``SimLoop.tick``: pymunk stepping of the
+bare model plus the emulated 500 Hz firmware, nothing recorded), median of the same repeats; a
+breakdown of the command's CPU (``headless.simulate`` with its per-tick recording and stride
+table, frame generation, and the rest: MCAP and truth writing); our array frame generation beside
+its reference, cantools encoding the same frames one message at a time; and the socketcand
+server's throughput to a python-can client in another process.
 
-Run: python bench/bench_sim_rtf.py [--duration 20] [--repeats 1]
+``run(repeats=5)`` (what ``bench/run.py`` calls) takes a few minutes on a shared 2-core machine.
+
+Run: python bench/bench_sim_rtf.py [--duration 20] [--repeats 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -23,6 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import Result, spread  # noqa: E402
 
 BODIES = ("vertical", "point-mass", "planar")
+# per-body gain overrides (passed as --gain): none, the command's defaults. Each result's note says
+# how many strides the run hopped and whether it fell (after a fall the physics does different work).
+GAINS: dict[str, dict[str, float]] = {}
 TARGET_RTF = 20.0
 
 
@@ -42,14 +52,26 @@ def _cantools_encode_rate(prof, frames, k: int = 20_000) -> float:
     return len(jobs) / (time.perf_counter() - t)
 
 
-def run(repeats: int = 1, duration_s: float = 20.0) -> list[Result]:
+def _loop_cpu_s(prof, body: str, duration_s: float) -> float:
+    """CPU seconds of ``duration_s`` of physics + controller alone (the bare model, default gains)."""
+    from jerboa_lab.sim2d.headless import SimLoop
+
+    loop = SimLoop(prof, body, gains=GAINS.get(body))
+    n = int(round(duration_s * loop.params.control_hz))
+    c = time.process_time()
+    for _ in range(n):
+        loop.tick()
+    return time.process_time() - c
+
+
+def run(repeats: int = 5, duration_s: float = 20.0) -> list[Result]:
     from jerboa_lab.cli import main
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock
     from jerboa_lab.sim2d.headless import simulate
 
     prof = load_profile()
-    repeats = max(1, min(repeats, 3))  # each repeat is a whole simulation per body
+    repeats = max(1, repeats)
     results: list[Result] = []
     with tempfile.TemporaryDirectory() as tmp:
         # the command's fixed cost, once: a fresh interpreter, imports, a 0.1 s run
@@ -72,17 +94,23 @@ def run(repeats: int = 1, duration_s: float = 20.0) -> list[Result]:
             out = Path(tmp) / f"{body}.mcap"
             argv = ["sim", "--body", body, "--duration", str(duration_s), "--keep-going",
                     "--start-time", "1765000000", "-o", str(out)]  # fmt: skip
-            cpus, walls = [], []
+            for g, v in GAINS.get(body, {}).items():
+                argv += ["--gain", f"{g}={v:g}"]
+            cpus, walls, loops = [], [], []
             for _ in range(repeats):
                 c, t = time.process_time(), time.perf_counter()
                 if main(argv) != 0:
                     raise RuntimeError(f"jerboa-lab {' '.join(argv)} failed")
                 cpus.append(time.process_time() - c)
                 walls.append(time.perf_counter() - t)
-            cpu = sorted(cpus)[len(cpus) // 2]
-            wall = sorted(walls)[len(walls) // 2]
+                loops.append(_loop_cpu_s(prof, body, duration_s))
+            cpu = statistics.median(cpus)
+            wall = statistics.median(walls)
+            t_loop = statistics.median(loops)
             c = time.process_time()
-            sim_run = simulate(prof, body, duration_s=duration_s, stop_on_fall=False)
+            sim_run = simulate(
+                prof, body, duration_s=duration_s, stop_on_fall=False, gains=GAINS.get(body)
+            )
             t_phys = time.process_time() - c
             sim_s = len(sim_run.t) / sim_run.params.control_hz
             c = time.process_time()
@@ -95,18 +123,33 @@ def run(repeats: int = 1, duration_s: float = 20.0) -> list[Result]:
                     name=f"sim -o run.mcap, {body}: real-time factor",
                     ours=rtf,
                     unit="x real time (CPU)",
-                    reference=sim_s / t_phys,
+                    reference=duration_s / t_loop,
                     reference_name="physics + controller alone",
                     target=f">= {TARGET_RTF:g}",
                     passed=rtf >= TARGET_RTF,
                     spread=spread(cpus, scale=sim_s, fmt="{:.1f}"),
                     note=(
-                        f"{sim_s:.0f} s simulated, {len(frames):,} frames; CPU {cpu:.2f} s = "
-                        f"physics+controller {t_phys:.2f} s + frames {t_frames:.3f} s + stride "
-                        f"table, MCAP and truth writing {max(cpu - t_phys - t_frames, 0):.2f} s; "
+                        f"{sim_s:.0f} s simulated ({sim_run.n_strides} strides, "
+                        + (
+                            "no fall"
+                            if sim_run.fell_at is None
+                            else f"fell at {sim_run.fell_at:.1f} s"
+                        )
+                        + (f", gains {GAINS[body]}" if body in GAINS else "")
+                        + f"), {len(frames):,} frames; CPU {cpu:.2f} s = "
+                        f"physics+controller with per-tick recording and stride table "
+                        f"{t_phys:.2f} s (bare loop {t_loop:.2f} s) + frames {t_frames:.3f} s + "
+                        f"MCAP and truth writing {max(cpu - t_phys - t_frames, 0):.2f} s; "
                         f"wall {wall:.2f} s ({sim_s / wall:.1f}x) on a shared machine"
                     ),
-                    extra={"cpu_s": cpu, "wall_s": wall, "physics_s": t_phys, "frames_s": t_frames},
+                    extra={
+                        "cpu_s": cpu,
+                        "wall_s": wall,
+                        "rtf_wall": sim_s / wall,
+                        "loop_s": t_loop,
+                        "simulate_s": t_phys,
+                        "frames_s": t_frames,
+                    },
                 )
             )
             results.append(
@@ -196,7 +239,7 @@ def main() -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per body")
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     for r in run(a.repeats, a.duration):
         ref = f"  (ref {r.reference:,.1f} {r.reference_name})" if r.reference is not None else ""
