@@ -1,0 +1,42 @@
+"""Every subcommand listed by ``jerboa-lab --help`` exists and teaches with its own --help."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+from jerboa_lab.cli import COMMANDS
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_subcommand_module_has_the_interface(name):
+    mod = importlib.import_module(f"jerboa_lab.cli.{COMMANDS[name][0]}")
+    for attr in ("add_arguments", "run", "DESCRIPTION"):
+        assert hasattr(mod, attr), f"jerboa_lab.cli.{COMMANDS[name][0]} lacks {attr}"
+    assert "jerboa-lab" in mod.DESCRIPTION  # --help carries an example
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_subcommand_help_runs(name):
+    r = subprocess.run(
+        [sys.executable, "-m", "jerboa_lab", name, "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert f"jerboa-lab {name}" in r.stdout
+
+
+def test_unknown_file_is_one_line_error(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "jerboa_lab", "info", str(tmp_path / "nope.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
