@@ -1,0 +1,46 @@
+"""``jerboa-lab export``: a log -> a Rerun recording (.rrd) to scrub in the Rerun viewer."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "export a log to a Rerun recording (.rrd)"
+DESCRIPTION = """\
+Analyse a log and write a Rerun recording: the telemetry time series on a 'time' timeline and a
+'stride' timeline, a text event at every touchdown and liftoff, the stride table (kappa, w, beta,
+apex, ...) one value per stride, the template coordinates (vertical x = (chi, chidot/omega) and its
+phase, the attitude a = M2 (phi1, phi2)) and the planar robot (body, leg, tail) drawn from the
+telemetry, so the log can be scrubbed stride by stride.
+
+examples:
+  jerboa-lab export run.mcap --rrd run.rrd
+  rerun run.rrd                                   # open it in the Rerun viewer
+  jerboa-lab export run.log --rrd run.rrd --draw-hz 100 --events robot
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", metavar="LOG", help="a log file (.mcap .log .asc .blf .trc .csv)")
+    p.add_argument("--rrd", required=True, metavar="OUT.rrd", help="the Rerun recording to write")
+    p.add_argument(
+        "--draw-hz", type=float, default=50.0, help="rate of the robot drawing (default 50)"
+    )
+    p.add_argument("--events", choices=("kinematic", "robot"), default="kinematic")
+    p.add_argument("--profile", metavar="PROFILE", help="robot profile name or TOML")
+
+
+def run(args: argparse.Namespace) -> int:
+    import jerboa_lab
+    from jerboa_lab.analysis.rerun_export import export_rrd
+    from jerboa_lab.analysis.strides import analyze
+    from jerboa_lab.errors import ConfigError
+
+    if not args.rrd.lower().endswith(".rrd"):
+        raise ConfigError(f"{args.rrd}: the Rerun recording must end in .rrd")
+    if args.draw_hz < 0:
+        raise ConfigError("--draw-hz must be >= 0")
+    tel = jerboa_lab.load(args.log, profile=args.profile)
+    a = analyze(tel, args.profile, events=args.events, file=str(args.log))
+    out = export_rrd(a, args.rrd, draw_hz=args.draw_hz)
+    print(f"{args.log}: {len(a.table)} strides, {tel.duration_s:.1f} s -> {out}")
+    return 0

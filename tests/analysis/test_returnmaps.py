@@ -1,0 +1,116 @@
+"""Return maps: known linear maps are recovered with honest intervals and the right verdicts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jerboa_lab.analysis.returnmaps import (
+    bootstrap_map,
+    consecutive_pairs,
+    format_verdicts,
+    template_predictions,
+    template_return_maps,
+)
+
+
+def _iterate(a: np.ndarray, x_star: np.ndarray, n: int, noise: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    d = x_star.size
+    x = np.empty((n, d))
+    x[0] = x_star + 0.05
+    for i in range(1, n):
+        x[i] = x_star + a @ (x[i - 1] - x_star) + rng.normal(0, noise, d)
+    return x
+
+
+@pytest.mark.parametrize("lam", [0.3, 0.7, -0.5])
+def test_stable_1d_map_recovered(lam: float) -> None:
+    x = _iterate(np.array([[lam]]), np.array([0.9]), 600, 0.01, seed=1)
+    rm = bootstrap_map(x[:-1], x[1:], name="k")
+    assert rm.verdict == "stable"
+    assert rm.jacobian[0, 0] == pytest.approx(lam, abs=0.1)
+    assert rm.fixed_point[0] == pytest.approx(0.9, abs=0.01)
+
+
+def test_bootstrap_interval_coverage() -> None:
+    """The 95% interval of the slope holds the true slope in most of 40 independent logs."""
+    hits = 0
+    for seed in range(40):
+        x = _iterate(np.array([[0.6]]), np.array([0.0]), 150, 0.01, seed=100 + seed)
+        rm = bootstrap_map(x[:-1], x[1:], n_boot=300, seed=seed)
+        hits += rm.jacobian_ci[0, 0, 0] <= 0.6 <= rm.jacobian_ci[1, 0, 0]
+    assert hits >= 32  # nominal 38; OLS on an AR(1) is biased low by about (1 + 3 lam) / n
+
+
+def test_unstable_map_flagged() -> None:
+    x = _iterate(np.array([[1.25]]), np.array([0.0]), 30, 0.01, seed=2)
+    rm = bootstrap_map(x[:-1], x[1:])
+    assert rm.verdict == "unstable"
+    assert rm.spectral_radius == pytest.approx(1.25, abs=0.05)
+
+
+def test_2d_jacobian_and_eigenvalues() -> None:
+    a = np.array([[0.5, 0.2], [-0.1, 0.8]])
+    x = _iterate(a, np.array([0.3, -1.2]), 400, 0.01, seed=3)
+    rm = bootstrap_map(x[:-1], x[1:])
+    np.testing.assert_allclose(rm.jacobian, a, atol=0.08)
+    np.testing.assert_allclose(
+        np.sort(np.abs(rm.eigenvalues)), np.sort(np.abs(np.linalg.eigvals(a))), atol=0.08
+    )
+    np.testing.assert_allclose(rm.fixed_point, [0.3, -1.2], atol=0.01)
+    assert rm.verdict == "stable"
+
+
+def test_a_random_walk_is_not_called_stable() -> None:
+    x = _iterate(np.array([[1.0]]), np.array([0.0]), 60, 0.01, seed=4)
+    rm = bootstrap_map(x[:-1], x[1:])
+    assert rm.verdict in ("inconclusive", "unstable")
+    assert rm.radius_ci[1] >= 0.95
+
+
+def test_not_enough_strides() -> None:
+    x = np.arange(5.0)[:, None]
+    assert bootstrap_map(x[:-1], x[1:]).verdict == "not enough strides"
+
+
+def test_pairs_skip_invalid_other_files_and_gain_changes() -> None:
+    df = pd.DataFrame(
+        {
+            "file": ["a"] * 5 + ["b"] * 3,
+            "stride": [0, 1, 2, 3, 4, 0, 1, 2],
+            "valid": [True, True, False, True, True, True, True, True],
+            "kappa": np.linspace(0.9, 1.0, 8),
+            "gain_k_t": [8, 8, 8, 8, 8, 8, 8, 9.0],
+        }
+    )
+    i0, i1 = consecutive_pairs(df, ["kappa"])
+    assert list(zip(i0, i1, strict=True)) == [(0, 1), (3, 4), (5, 6)]
+
+
+def test_template_predictions_follow_the_gains() -> None:
+    rows = 30
+    base = {
+        "file": ["f"] * rows, "stride": np.arange(rows), "valid": [True] * rows,
+        "zdot_td": np.full(rows, -1.2), "stance_s": np.full(rows, 0.1), "flight_s": np.full(rows, 0.2),
+        "gain_k_p": np.full(rows, 0.1), "gain_k": np.full(rows, 10.0),
+    }  # fmt: skip
+    p = template_predictions(pd.DataFrame(base))
+    assert p["speed"][0] == pytest.approx(1 + 2 * 0.1 * -1.2)
+    zp = np.exp(-10 * 0.1) * (1 - 10 * 0.2)
+    assert p["pitch"][0] == pytest.approx(zp)
+    base["gain_k_p"] = np.full(rows, 0.3)
+    assert template_predictions(pd.DataFrame(base))["speed"][0] == pytest.approx(1 - 0.72)
+
+
+def test_table_maps_and_text() -> None:
+    x = _iterate(np.array([[0.5]]), np.array([0.95]), 80, 0.01, seed=5)[:, 0]
+    n = x.size
+    df = pd.DataFrame(
+        {"file": "f", "stride": np.arange(n), "valid": True, "body": "vertical", "kappa": x}
+    )
+    maps = template_return_maps(df, maps={"kappa": ("kappa",)}, n_boot=200)
+    assert maps["vertical"]["kappa"].verdict == "stable"
+    text = format_verdicts(maps)
+    assert "kappa" in text and "stable" in text
