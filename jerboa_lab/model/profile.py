@@ -200,6 +200,8 @@ class Profile:
     leg: LegModel = field(default_factory=LegModel)
     gains: Mapping[str, GainSpec] = field(default_factory=dict)
     hash: str = ""
+    toml_bytes: bytes = field(default=b"", repr=False)  # exactly what was hashed and parsed
+    dbc_bytes: bytes = field(default=b"", repr=False)
 
     @cached_property
     def db(self) -> Any:
@@ -226,7 +228,8 @@ class Profile:
         return {name: g.default for name, g in self.gains.items()}
 
     def calibration_text(self) -> str:
-        return self.path.read_text(encoding="utf-8")
+        """The calibration TOML as loaded (not re-read: the file may have changed since)."""
+        return self.toml_bytes.decode("utf-8") if self.toml_bytes else self.path.read_text("utf-8")
 
 
 # ----------------------------------------------------------------------------------------- loading
@@ -373,7 +376,8 @@ def _parse(path: Path) -> Profile:
     _check_dbc(db, dbc_path)
     Codec.from_db(db, source=dbc_path)  # refuses layouts the vectorised codec cannot handle
 
-    digest = hashlib.sha256(raw_bytes + b"\0" + dbc_path.read_bytes()).hexdigest()[:16]
+    dbc_bytes = dbc_path.read_bytes()
+    digest = hashlib.sha256(raw_bytes + b"\0" + dbc_bytes).hexdigest()[:16]
     prof = Profile(
         name=name,
         path=path.resolve(),
@@ -387,6 +391,8 @@ def _parse(path: Path) -> Profile:
         leg=leg,
         gains=gains,
         hash=digest,
+        toml_bytes=raw_bytes,
+        dbc_bytes=dbc_bytes,
     )
     prof.__dict__["db"] = db  # cached_property slot: reuse the database we just validated
     return prof
