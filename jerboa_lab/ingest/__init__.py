@@ -209,6 +209,10 @@ def load(
         del split
     extra = tel.meta.extra
     extra.setdefault("format", info.format)
+    rec = getattr(info.raw, "recording", None) or info.raw
+    events = getattr(rec, "events", None)
+    if events:  # GainSet/GainAck/EStop and the dashboard's trial markers and notes
+        extra.setdefault("events", list(events))
     if info.truncated:
         extra["truncated"] = True
     if info.problems:

@@ -385,3 +385,33 @@ def test_calibrate_from_a_live_bus(capsys, profile, tmp_path):
     cal = load_profile(out)
     for m, r in raw.items():  # all known angles 0: the zero is the encoder reading itself
         assert cal.motors[m].zero_rad == pytest.approx(r, abs=1e-4)
+
+
+def test_load_carries_recorded_events_and_trials_label_strides(tmp_path):
+    """Trial markers written during a session reach the telemetry and label strides."""
+    import numpy as np
+
+    import jerboa_lab
+    from jerboa_lab.analysis.strides import session_markers
+    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.model.frames import FrameBatch
+    from jerboa_lab.model.profile import load_profile
+
+    prof = load_profile()
+    c = prof.codec
+    t0 = 1_700_000_000.0
+    t = t0 + np.arange(1000) * 0.002
+    fb = c.batch("Boom", t, c.encode_raw("Boom", 1000, counter=np.arange(1000) % 256))
+    path = tmp_path / "trial.mcap"
+    with RecordingWriter(path, prof, decoded=False) as w:
+        w.write_frames(FrameBatch.concat([fb]))
+        w.write_event(t0 + 0.5, "trial_start", {"label": "k_t sweep"})
+        w.write_event(t0 + 1.5, "trial_stop", {"label": "k_t sweep"})
+    tel = jerboa_lab.load(path)
+    kinds = [e.kind for e in tel.meta.extra["events"]]
+    assert kinds == ["trial_start", "trial_stop"]
+    marks = session_markers(tel.meta)
+    assert [(round(m[0], 6), m[1], m[2]) for m in marks] == [
+        (0.5, "start", "k_t sweep"),
+        (1.5, "stop", "k_t sweep"),
+    ]
