@@ -1,24 +1,86 @@
 """Real-time factor of the simulator's physics + emulated firmware alone, per body.
 
-Runs ``SimLoop.tick`` (sensors, 500 Hz firmware, 2 kHz pymunk physics) on one core without any
-frame encoding or recording, and ``simulate`` (the same plus per-tick recording and the stride
-table). Target: >= 100x real time for the loop alone. Real-time factors are simulated seconds per
-second of this process's CPU time (one core; on a shared machine wall time would mostly measure
-the neighbours), with wall-clock figures beside them. Run by hand:
+Runs ``SimLoop.tick`` (sensors, quantisation, 500 Hz firmware, 2 kHz pymunk physics) on one core
+without any frame encoding or recording, and ``simulate`` (the same plus per-tick recording and
+the stride table). Target: >= 100x real time for the loop alone. The reference, measured in the
+same run, is pymunk stepping the bare model: the same space (bodies, joints, locks, contact) at
+the same 2 kHz, with no controller, no shank force and no Python between the steps, i.e. the
+floor that pymunk itself sets. Real-time factors are simulated seconds per second of this
+process's CPU time (one core; on a shared machine wall time would mostly measure the
+neighbours). Run by hand:
 
     /tmp/venv/bin/python bench/bench_sim_physics.py [--seconds 20]
+
+or through ``bench/run.py`` (``run(repeats)``).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
+import sys
 import time
+from pathlib import Path
 
-from jerboa_lab.model.profile import load_profile
-from jerboa_lab.sim2d.headless import SimLoop, simulate
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import Result  # noqa: E402
+
+from jerboa_lab.model.profile import load_profile  # noqa: E402
+from jerboa_lab.sim2d.headless import SimLoop, simulate  # noqa: E402
 
 BODIES = ("vertical", "point-mass", "planar")
-GAINS = {"planar": {"k_t": 5.0, "k_g": 15.0}}  # as in tests/sim2d/test_behaviour.py
+TARGET_RTF = 100.0
+
+
+def loop_rtf(body: str, seconds: float, profile=None) -> float:
+    """Simulated seconds per CPU second of ``SimLoop.tick`` (after a 0.2 s warm-up)."""
+    loop = SimLoop(profile, body)
+    for _ in range(100):
+        loop.tick()
+    n = int(seconds * loop.params.control_hz)
+    c0 = time.process_time()
+    for _ in range(n):
+        loop.tick()
+    return seconds / (time.process_time() - c0)
+
+
+def bare_pymunk_rtf(body: str, seconds: float, profile=None) -> float:
+    """The reference: the same pymunk space stepped at the same rate with nothing else."""
+    loop = SimLoop(profile, body)
+    for _ in range(100):
+        loop.tick()  # a hopping state: the toe on or near the ground, as in the loop
+    space = loop.sim.space
+    h = 1.0 / loop.params.physics_hz
+    n = int(seconds * loop.params.physics_hz)
+    c0 = time.process_time()
+    for _ in range(n):
+        space.step(h)
+    return seconds / (time.process_time() - c0)
+
+
+def run(repeats: int = 5, seconds: float = 4.0) -> list[Result]:
+    """bench/run.py entry: loop RTF per body beside the bare pymunk stepping, median of repeats."""
+    profile = load_profile()
+    out = []
+    for body in BODIES:
+        ours = [loop_rtf(body, seconds, profile) for _ in range(repeats)]
+        ref = [bare_pymunk_rtf(body, seconds, profile) for _ in range(repeats)]
+        med = statistics.median(ours)
+        out.append(
+            Result(
+                name=f"sim physics + firmware RTF ({body})",
+                ours=med,
+                unit="x real time (CPU)",
+                reference=statistics.median(ref),
+                reference_name="pymunk stepping of the bare model",
+                target=f">= {TARGET_RTF:.0f}",
+                passed=med >= TARGET_RTF,
+                spread=f"min {min(ours):.0f} / max {max(ours):.0f} over {repeats} runs",
+                note="SimLoop.tick: sensors, quantisation, firmware, 4 physics steps with the "
+                "shank force; the reference steps the same space with nothing in between",
+            )
+        )
+    return out
 
 
 def main() -> None:
@@ -27,10 +89,11 @@ def main() -> None:
     args = ap.parse_args()
     profile = load_profile()
     print(
-        f"{'body':12s} {'loop RTF (cpu/wall)':>22s} {'simulate RTF (cpu/wall)':>26s} {'strides':>8s}"
+        f"{'body':12s} {'loop RTF (cpu/wall)':>22s} {'simulate RTF (cpu/wall)':>26s}"
+        f" {'bare pymunk RTF':>16s} {'strides':>8s}"
     )
     for body in BODIES:
-        loop = SimLoop(profile, body, gains=GAINS.get(body))
+        loop = SimLoop(profile, body)
         n = int(args.seconds * loop.params.control_hz)
         c0, w0 = time.process_time(), time.perf_counter()
         for _ in range(n):
@@ -38,12 +101,13 @@ def main() -> None:
         loop_cpu = args.seconds / (time.process_time() - c0)
         loop_wall = args.seconds / (time.perf_counter() - w0)
         c0, w0 = time.process_time(), time.perf_counter()
-        run = simulate(profile, body, duration_s=args.seconds, gains=GAINS.get(body))
+        run_ = simulate(profile, body, duration_s=args.seconds)
         sim_cpu = args.seconds / (time.process_time() - c0)
         sim_wall = args.seconds / (time.perf_counter() - w0)
+        bare = bare_pymunk_rtf(body, args.seconds, profile)
         print(
             f"{body:12s} {loop_cpu:10.1f}x /{loop_wall:7.1f}x {sim_cpu:13.1f}x /{sim_wall:7.1f}x"
-            f" {run.n_strides:8d}"
+            f" {bare:15.0f}x {run_.n_strides:8d}"
         )
 
 

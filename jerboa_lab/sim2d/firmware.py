@@ -20,7 +20,7 @@ GainAck, GainReport, Health) by DBC message and signal name.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -46,6 +46,11 @@ MIN_COS_XI = 0.35
 """The pump's 1/cos(xi) geometric correction is limited to 1/0.35."""
 BATTERY_V = 22.2
 
+ESTIMATE_FIELDS = ("x", "z", "xdot", "zdot", "phi1", "phi1dot", "theta1", "theta1dot", "phi2",
+                   "phi2dot", "theta_s", "theta_sdot", "chi", "chidot")  # fmt: skip
+"""The firmware's state estimate, :attr:`Firmware.estimate`."""
+
+_STANCE, _FLIGHT = Mode.STANCE, Mode.FLIGHT  # looked up once: enum attribute access is slow
 _STATUS_MESSAGES = ("ControllerState", "ControllerTargets", "Health", "GainReport")
 _DEFAULT_CYCLE_S = {"ControllerState": 0.002, "ControllerTargets": 0.01, "Health": 0.1,
                     "GainReport": 0.5}  # fmt: skip
@@ -109,8 +114,12 @@ class Firmware:
         }
         self.command = np.zeros(4)
         """Last per-motor torque command (motor frames); zeroed at once by EStop or disarm."""
+        self._cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # the same, as floats
 
         r = profile.robot
+        (m11, _), (_, m22) = r.m2
+        self._pump_lambda = float(m22 / (m11 - m22)) if self.pitch_control else 0.0
+        """i_t / i_b on a body free to pitch (see :meth:`_pump_torque`), else 0."""
         self._rho_l, self._rho_t, self._m_b = r.leg_length_m, r.tail_length_m, r.body_mass_kg
         self._m2 = tuple(tuple(float(v) for v in row) for row in r.m2)
         self._omega = profile.leg.omega_radps
@@ -137,8 +146,10 @@ class Firmware:
             if ms:
                 self._cycle[name] = ms / 1000.0
         self._report_idx = 0
-        self.estimate: dict[str, float] = {}
-        """The firmware's latest state estimate (x, z, xdot, zdot, phi1, theta_s, chi, ...)."""
+        self._est: tuple[float, ...] = (math.nan,) * len(ESTIMATE_FIELDS)
+        b = profile.boom
+        self._boom = (b.radius_m, b.pivot_height_m, b.yaw_zero_rad, b.elevation_zero_rad,
+                      b.pitch_zero_rad)  # fmt: skip
 
     # ------------------------------------------------------------------------------ lab frames
 
@@ -150,7 +161,7 @@ class Firmware:
             if int(round(float(signals.get("magic", -1)))) == ESTOP_MAGIC:
                 self.armed = False
                 self.mode = Mode.ESTOPPED
-                self.command = np.zeros(4)
+                self.command, self._cmd = np.zeros(4), (0.0, 0.0, 0.0, 0.0)
             return []
         if name == "Arm":
             if float(signals.get("arm", 0)) >= 0.5:
@@ -161,7 +172,7 @@ class Firmware:
                 self._t_phase = -math.inf
             else:
                 self.armed = False
-                self.command = np.zeros(4)
+                self.command, self._cmd = np.zeros(4), (0.0, 0.0, 0.0, 0.0)
                 if self.mode != Mode.ESTOPPED:
                     self.mode = Mode.IDLE
             return []
@@ -196,53 +207,87 @@ class Firmware:
 
     # ------------------------------------------------------------------------------ control
 
-    def _estimate(self, s: Sensors) -> dict[str, float]:
-        b = self.profile.boom
-        elev = s.boom_elevation_rad - b.elevation_zero_rad
-        yaw = s.boom_yaw_rad - b.yaw_zero_rad
-        z = b.pivot_height_m + b.radius_m * math.sin(elev)
-        x = b.radius_m * math.cos(elev) * yaw
-        phi1 = s.body_pitch_rad - b.pitch_zero_rad
-        d, zr = self._dirs, self._zeros
-        pos, vel = [float(v) for v in s.motor_pos_rad], [float(v) for v in s.motor_vel_radps]
-        theta1 = 0.5 * (d[0] * (pos[0] - zr[0]) + d[1] * (pos[1] - zr[1]))
-        theta1dot = 0.5 * (d[0] * vel[0] + d[1] * vel[1])
-        phi2 = 0.5 * (d[2] * (pos[2] - zr[2]) + d[3] * (pos[3] - zr[3]))
-        phi2dot = 0.5 * (d[2] * vel[2] + d[3] * vel[3])
-        self._fx.update(x)
-        self._fz.update(z)
-        self._fp.update(phi1)
-        z_f, zdot = self._fz.x, self._fz.v
-        phi1dot = self._fp.v
+    @property
+    def estimate(self) -> dict[str, float]:
+        """The firmware's latest state estimate (x, z, xdot, zdot, phi1, theta_s, chi, ...)."""
+        return dict(zip(ESTIMATE_FIELDS, self._est, strict=True))
+
+    def _estimate(
+        self,
+        yaw_m: float,
+        elev_m: float,
+        pitch_m: float,
+        pos: Sequence[float],
+        vel: Sequence[float],
+    ) -> tuple[float, ...]:
+        """State estimate from the raw readings, in ESTIMATE_FIELDS order."""
+        r, h, yaw0, elev0, pitch0 = self._boom
+        elev = elev_m - elev0
+        z = h + r * math.sin(elev)
+        x = r * math.cos(elev) * (yaw_m - yaw0)
+        phi1 = pitch_m - pitch0
+        (d0, d1, d2, d3), (z0, z1, z2, z3) = self._dirs, self._zeros
+        theta1 = 0.5 * (d0 * (pos[0] - z0) + d1 * (pos[1] - z1))
+        theta1dot = 0.5 * (d0 * vel[0] + d1 * vel[1])
+        phi2 = 0.5 * (d2 * (pos[2] - z2) + d3 * (pos[3] - z3))
+        phi2dot = 0.5 * (d2 * vel[2] + d3 * vel[3])
+        fx, fz, fp = self._fx, self._fz, self._fp
+        if fp.ready:  # the three alpha-beta trackers, inlined (this runs at 500 Hz)
+            a, b, dt = fx.a, fx.b, fx.dt
+            bdt = b / dt
+            xp = fx.x + fx.v * dt
+            r_ = x - xp
+            fx.x, fx.v = xp + a * r_, fx.v + bdt * r_
+            xp = fz.x + fz.v * dt
+            r_ = z - xp
+            fz.x, fz.v = xp + a * r_, fz.v + bdt * r_
+            xp = fp.x + fp.v * dt
+            r_ = phi1 - xp
+            fp.x, fp.v = xp + a * r_, fp.v + bdt * r_
+        else:
+            fx.update(x)
+            fz.update(z)
+            fp.update(phi1)
+        z_f, zdot = fz.x, fz.v
+        phi1dot = fp.v
         ts = theta1 + phi1
         tsdot = theta1dot + phi1dot
-        c = max(math.cos(ts), 0.2)
+        c = math.cos(ts)
+        if c < 0.2:
+            c = 0.2
         theta2 = z_f / c
         theta2dot = (zdot * c + z_f * math.sin(ts) * tsdot) / (c * c)
-        return {
-            "x": self._fx.x,
-            "z": z_f,
-            "xdot": self._fx.v,
-            "zdot": zdot,
-            "phi1": phi1,
-            "phi1dot": phi1dot,
-            "theta1": theta1,
-            "theta1dot": theta1dot,
-            "phi2": phi2,
-            "phi2dot": phi2dot,
-            "theta_s": ts,
-            "theta_sdot": tsdot,
-            "chi": self._rho_l - theta2,
-            "chidot": -theta2dot,
-        }
+        return (fx.x, z_f, fx.v, zdot, phi1, phi1dot, theta1, theta1dot, phi2, phi2dot, ts, tsdot,
+                self._rho_l - theta2, -theta2dot)  # fmt: skip
 
     def control(self, t: float, sensors: Sensors) -> np.ndarray:
         """One 500 Hz tick: estimate, switch phase, run the template controllers.
 
         Returns the 4 motor torque commands (motor frames, N*m, limited to the motors' stall).
         """
-        e = self._estimate(sensors)
-        self.estimate = e
+        return self.control_values(
+            t,
+            float(sensors.boom_yaw_rad),
+            float(sensors.boom_elevation_rad),
+            float(sensors.body_pitch_rad),
+            [float(v) for v in sensors.motor_pos_rad],
+            [float(v) for v in sensors.motor_vel_radps],
+        )
+
+    def control_values(
+        self,
+        t: float,
+        boom_yaw_rad: float,
+        boom_elevation_rad: float,
+        body_pitch_rad: float,
+        motor_pos_rad: Sequence[float],
+        motor_vel_radps: Sequence[float],
+    ) -> np.ndarray:
+        """:meth:`control` from the readings as plain floats (the hot loop's form)."""
+        e = self._estimate(
+            boom_yaw_rad, boom_elevation_rad, body_pitch_rad, motor_pos_rad, motor_vel_radps
+        )
+        self._est = e
         if self.armed and self.require_heartbeat:
             if self._last_hb is None:
                 self._last_hb = t
@@ -250,39 +295,67 @@ class Firmware:
                 self.armed = False
                 self.mode = Mode.FAULT
                 self.faults |= int(Fault.HEARTBEAT_LOST)
+        tg = self.targets
         if not self.armed:
+            self._cmd = (0.0, 0.0, 0.0, 0.0)
             self.command = np.zeros(4)
-            self.targets["pump_accel_mps2"] = 0.0
+            tg["pump_accel_mps2"] = 0.0
             return self.command
 
-        self._switch_phase(t, e)
+        xdot, phi1, phi1d, theta1, phi2, phi2d, ts, tsd, chi, chidot = (
+            e[2], e[4], e[5], e[6], e[8], e[9], e[10], e[11], e[12], e[13]
+        )  # fmt: skip
+        self._switch_phase(t, chi, chidot)
         g = self.gains
+        k_g, k = g["k_g"], g["k"]
         (m11, m12), (m21, m22) = self._m2
-        p1, p2, p1d, p2d = e["phi1"], e["phi2"], e["phi1dot"], e["phi2dot"]
-        a = (m11 * p1 + m12 * p2, m21 * p1 + m22 * p2)
-        adot = (m11 * p1d + m12 * p2d, m21 * p1d + m22 * p2d)
-        if self.mode == Mode.STANCE:
-            x1, x2 = e["chi"], e["chidot"] / self._omega
-            gv = g["k_t"] * x2 / (math.hypot(x1, x2) + g["eps"])
-            cxi = max(math.cos(e["theta1"] - e["phi2"]), MIN_COS_XI)
-            tau_t = -self._rho_t * self._m_b * gv / cxi
+        if self.mode == _STANCE:
+            x1, x2 = chi, chidot / self._omega
+            gv = g["k_t"] * x2 / (math.sqrt(x1 * x1 + x2 * x2) + g["eps"])
+            tau_t = self._pump_torque(gv, theta1, phi2)
+            a1 = m11 * phi1 + m12 * phi2
+            a1d = m11 * phi1d + m12 * phi2d
             if t - self._t_phase > STANDING_S:  # standing, not hopping: keep the tail up too
-                tau_t += -g["k_g"] * (g["k"] * a[1] + adot[1])
-            tau_h = g["k_g"] * (g["k"] * a[0] + adot[0]) if self.pitch_control else 0.0
-            self.targets["pump_accel_mps2"] = gv
+                tau_t -= k_g * (k * (m21 * phi1 + m22 * phi2) + m21 * phi1d + m22 * phi2d)
+            tau_h = k_g * (k * a1 + a1d) if self.pitch_control else 0.0
+            tg["pump_accel_mps2"] = gv
         else:
-            beta = self._td_angle(e["xdot"])
-            tau_h = LEG_KP_NM_PER_RAD * (beta - e["theta_s"]) - LEG_KD_NMS_PER_RAD * e["theta_sdot"]
-            tau_t = -g["k_g"] * (g["k"] * a[1] + adot[1])
-            self.targets["td_angle_rad"] = beta
-            self.targets["pump_accel_mps2"] = 0.0
+            beta = self._td_angle(xdot)
+            tau_h = LEG_KP_NM_PER_RAD * (beta - ts) - LEG_KD_NMS_PER_RAD * tsd
+            tau_t = -k_g * (k * (m21 * phi1 + m22 * phi2) + m21 * phi1d + m22 * phi2d)
+            tg["td_angle_rad"] = beta
+            tg["pump_accel_mps2"] = 0.0
         lim = self._stall
-        d = self._dirs
+        d0, d1, d2, d3 = self._dirs
         h, tt = 0.5 * tau_h, 0.5 * tau_t
-        self.command = np.array(
-            [min(max(d[i] * v, -lim), lim) for i, v in enumerate((h, h, tt, tt))]
+        c0, c1, c2, c3 = d0 * h, d1 * h, d2 * tt, d3 * tt
+        self._cmd = cmd = (
+            lim if c0 > lim else -lim if c0 < -lim else c0,
+            lim if c1 > lim else -lim if c1 < -lim else c1,
+            lim if c2 > lim else -lim if c2 < -lim else c2,
+            lim if c3 > lim else -lim if c3 < -lim else c3,
         )
+        self.command = np.array(cmd)
         return self.command
+
+    def _pump_torque(self, gv: float, theta1: float, phi2: float) -> float:
+        """Tail torque that gives the leg the pump's acceleration ``gv`` on chi.
+
+        The tail torque pushes the hip along the leg by tau cos(xi)/(rho_t m_b), xi = theta1 - phi2
+        (domain.md). On a body free to pitch, its reaction turns the body the other way, and the
+        body's CoM (ahead of the hip, balancing the tail) swings about the hip: that adds
+        tau lambda cos(theta1)/(rho_t m_b), lambda = m_b d rho_t / i_b = i_t / i_b for the balanced
+        robot (m_b d = m_t rho_t), from the profile's M2. Hence
+        tau = -rho_t m_b gv / (cos(xi) + lambda cos(theta1)), each cosine limited to MIN_COS_XI.
+        """
+        cxi = math.cos(theta1 - phi2)
+        if cxi < MIN_COS_XI:
+            cxi = MIN_COS_XI
+        lam = self._pump_lambda
+        if lam:
+            c1 = math.cos(theta1)
+            cxi += lam * (c1 if c1 > MIN_COS_XI else MIN_COS_XI)
+        return -self._rho_t * self._m_b * gv / cxi
 
     def _td_angle(self, xdot: float) -> float:
         """Raibert stepping: beta = xdot T_s / (2 rho_l) + k_p (xdot - xdot*), plus any leap."""
@@ -293,12 +366,11 @@ class Firmware:
             beta += direction * g["leap"]
         return beta
 
-    def _switch_phase(self, t: float, e: Mapping[str, float]) -> None:
+    def _switch_phase(self, t: float, chi: float, chidot: float) -> None:
         if t - self._t_phase < MIN_PHASE_S:
             return
-        chi, chidot = e["chi"], e["chidot"]
-        if self.mode != Mode.STANCE and chi > TD_COMPRESSION_M:
-            self.mode = Mode.STANCE
+        if self.mode != _STANCE and chi > TD_COMPRESSION_M:
+            self.mode = _STANCE
             self._t_phase = t
             self.stride += 1
             if self.gains["leap"] != 0.0:  # the leap was this touchdown: one shot, now spent
@@ -307,14 +379,14 @@ class Firmware:
                     ("GainReport", {"param": float(self.profile.gains["leap"].id), "value": 0.0})
                 )
         elif (
-            self.mode == Mode.STANCE
+            self.mode == _STANCE
             and (
                 chi < LO_COMPRESSION_M
                 or (chidot < 0 and self._k_leg * chi + self._c_leg * chidot <= 0)
             )
-            or self.mode not in (Mode.STANCE, Mode.FLIGHT)
+            or self.mode not in (_STANCE, _FLIGHT)
         ):
-            self.mode = Mode.FLIGHT
+            self.mode = _FLIGHT
             self._t_phase = t
 
     # ------------------------------------------------------------------------------ own frames

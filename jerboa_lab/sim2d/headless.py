@@ -9,6 +9,7 @@ touchdown state (the dashboard's overlay).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -94,8 +95,18 @@ class SimLoop:
         self.seed = seed
         self.dt = 1.0 / self.params.control_hz
         self._quanta = sensor_quanta(self.profile) if quantise else None
+        qn = self._quanta
+        self._q: tuple[float, ...] | None
+        if qn is None:
+            self._q = None
+        else:
+            names = ("boom_yaw_rad", "boom_elevation_rad", "body_pitch_rad", "motor_pos_rad",
+                     "motor_vel_radps")  # fmt: skip
+            quanta = tuple(qn[k] for k in names)
+            self._q = quanta + tuple(1.0 / v for v in quanta)
         self._tick0 = int(round(self.sim.t * self.params.control_hz))
         self.ticks = 0
+        self._last: tuple = ()  # the true state of the last tick, in TRUE_FIELDS order
 
     @property
     def t(self) -> float:
@@ -118,14 +129,31 @@ class SimLoop:
 
     def tick(self) -> tuple[TrueState, Sensors, np.ndarray]:
         """Run one control tick; returns (true state at t, sensors at t, command applied after t)."""
-        t = self.t
-        state = self.sim.state
-        sensors = self.sim.sensors(state)
-        seen = sensors if self._quanta is None else quantise(sensors, self._quanta)
-        cmd = self.firmware.control(t, seen)
-        self.sim.step(self.dt, cmd)
+        t = (self._tick0 + self.ticks) * self.dt
+        sim = self.sim
+        v = sim._read()
+        state = TrueState(*v)
+        yaw, elev, pitch, pos, vel, cur = sim.sensor_values(
+            v[1], v[2], v[5], v[7], v[8], v[11], v[12]
+        )
+        q = self._q
+        if q is not None:  # what the firmware reads off its encoders: the bus resolution
+            qy, qe, qp, qm, qv, iy, ie, ip, im, iv = q
+            cmd = self.firmware.control_values(
+                t,
+                round(yaw * iy) * qy,
+                round(elev * ie) * qe,
+                round(pitch * ip) * qp,
+                [round(a * im) * qm for a in pos],
+                [round(a * iv) * qv for a in vel],
+            )
+        else:
+            cmd = self.firmware.control_values(t, yaw, elev, pitch, pos, vel)
+        sim.step(self.dt, self.firmware._cmd)
         self.ticks += 1
-        return state, sensors, cmd
+        self._last = v
+        # the current array is the simulator's own, replaced (never changed in place) on a new torque
+        return state, Sensors(yaw, elev, pitch, np.array(pos), np.array(vel), sim._current), cmd
 
 
 # ---------------------------------------------------------------------------------- whole runs
@@ -238,7 +266,7 @@ def simulate(
             seq += 1
         state, sens, cmd = loop.tick()
         ts.append(t)
-        truth_rows.append(tuple(getattr(state, f) for f in TRUE_FIELDS))
+        truth_rows.append(loop._last)
         sens_rows.append(
             (
                 sens.boom_yaw_rad,
@@ -313,7 +341,7 @@ def predict_stride(
     **param_overrides: Any,
 ) -> SimRun:
     """One stride headless from a measured touchdown ``state`` (toe placed on the ground)."""
-    td = TrueState(**{**state.__dict__, "in_contact": True})
+    td = dataclasses.replace(state, in_contact=True)
     return simulate(
         profile,
         body,

@@ -16,10 +16,12 @@ tail angle 0 = pointing straight aft.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk_cffi import ffi as _ffi
 from pymunk._chipmunk_cffi import lib as _cp  # direct calls in the hot loop (pymunk's own C API)
 
 from jerboa_lab.model.profile import MOTORS, Profile, load_profile
@@ -83,6 +85,38 @@ class Sensors:
 SENSOR_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Sensors))
 
 
+# Chipmunk's cpBody, in doubles from its start (two function pointers first): mass, 1/mass,
+# inertia, 1/inertia, cog (2), p = the CoG in the world (2), v (2), f (2), angle, w, torque.
+_P, _V, _F, _A, _W, _T = 8, 10, 12, 14, 15, 16
+
+
+def _body_view(body: pymunk.Body) -> memoryview | None:
+    """The cpBody's leading doubles as a writable memoryview, or None if the layout differs.
+
+    The hot loop reads positions and velocities and writes forces through it instead of one cffi
+    call (and one struct allocation) per value. pymunk declares cpBody opaque, so the layout is
+    checked here against pymunk's own accessors on a scratch body; any mismatch (a future pymunk)
+    falls back to the accessor calls.
+    """
+    try:
+        probe = pymunk.Body(2.0, 3.0)
+        probe.position, probe.velocity = (1.5, 2.5), (3.5, 4.5)
+        probe.angle, probe.angular_velocity = 0.7, 0.9
+        _cp.cpBodySetForce(probe._body, (5.5, 6.5))
+        _cp.cpBodySetTorque(probe._body, 7.5)
+        mv = memoryview(_ffi.buffer(_ffi.cast("char *", probe._body), 8 * (_T + 1))).cast("d")
+        ok = list(mv[_P:]) == [1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 0.7, 0.9, 7.5] and mv[2] == 2.0
+        mv[_F], mv[_T] = -1.25, -2.5
+        f = _cp.cpBodyGetForce(probe._body)
+        ok = ok and (f.x, f.y, _cp.cpBodyGetTorque(probe._body)) == (-1.25, 6.5, -2.5)
+        mv.release()
+        if not ok:
+            return None
+        return memoryview(_ffi.buffer(_ffi.cast("char *", body._body), 8 * (_T + 1))).cast("d")
+    except Exception:  # noqa: BLE001 - any trouble: use the accessors
+        return None
+
+
 class HopperSim:
     """The simulated robot's physics. ``step`` advances it under per-motor torques."""
 
@@ -109,6 +143,10 @@ class HopperSim:
         """(hip, tail) joint torques applied in the last step."""
         self._k = params.leg_stiffness_npm
         self._c = params.leg_damping_nspm
+        self._rest = params.leg_length_m
+        self._toe_weight = params.toe_mass_kg * params.gravity_mps2
+        self._stall = params.motor_stall_nm
+        self._hz = params.physics_hz
         self._n = 0  # physics steps taken
         self._in_contact = False
         self._slipping = False
@@ -117,7 +155,15 @@ class HopperSim:
         self._t_begin = 0.0
         self._build()
         self._cp_bodies = tuple(b._body for b in (self.chassis, self.thigh, self.tail, self.toe))
+        views = [_body_view(b) for b in (self.chassis, self.thigh, self.tail, self.toe)]
+        self._views = tuple(views) if all(v is not None for v in views) else None
+        self._cog = tuple(float(v) for v in self.params.com_offset_m)
         self._dirs = tuple(float(v) for v in self._dir)
+        self._zeros = tuple(float(v) for v in self._zero)
+        bm = self.profile.boom
+        self._boom = (bm.radius_m, bm.pivot_height_m, bm.yaw_zero_rad, bm.elevation_zero_rad,
+                      bm.pitch_zero_rad)  # fmt: skip
+        self._current_t = (0.0, 0.0, 0.0, 0.0)
         self._tau_last = [0.0, 0.0, 0.0, 0.0]
         tq = self.profile.torque
         self._kt = tq.kt_nm_per_a if tq.current_a is None else None
@@ -255,6 +301,42 @@ class HopperSim:
 
     def _read(self) -> tuple:
         """State values in TRUE_FIELDS order."""
+        if self._views is None:
+            return self._read_accessors()
+        c, th, ta, to = self._views
+        phi1, phi1d = c[_A], c[_W]
+        cx, cz = self._cog
+        cs, sn = math.cos(phi1), math.sin(phi1)
+        x = c[_P] - (cs * cx - sn * cz)  # the hip: the chassis origin, not its CoG
+        z = c[_P + 1] - (sn * cx + cs * cz)
+        vx, vz = th[_V], th[_V + 1]  # the thigh's CoG is the hip
+        tpx = to[_P]
+        dx, dz = tpx - x, to[_P + 1] - z
+        th2 = math.sqrt(dx * dx + dz * dz)
+        th2d = (dx * (to[_V] - vx) + dz * (to[_V + 1] - vz)) / th2
+        force = self._k * (self._rest - th2) - self._c * th2d
+        return (
+            self._n / self._hz,
+            x,
+            z,
+            vx,
+            vz,
+            phi1,
+            phi1d,
+            th[_A] - phi1,
+            th[_W] - phi1d,
+            th2,
+            th2d,
+            ta[_A] - phi1,
+            ta[_W] - phi1d,
+            self._in_contact,
+            tpx,
+            self._slipping,
+            force,
+        )
+
+    def _read_accessors(self) -> tuple:
+        """:meth:`_read` through pymunk's accessor calls (if the cpBody layout is not the known one)."""
         c = self.chassis._body
         hp = _cp.cpBodyGetPosition(c)
         x, z = hp.x, hp.y
@@ -303,32 +385,47 @@ class HopperSim:
     def sensors(self, state: TrueState | None = None) -> Sensors:
         """The robot's own sensor readings for the current (or given) true state."""
         s = self.state if state is None else state
-        b = self.profile.boom
-        sin_e = min(max((s.z - b.pivot_height_m) / b.radius_m, -1.0), 1.0)
-        elev = math.asin(sin_e)
-        yaw = s.x / (b.radius_m * math.cos(elev))
-        joint = np.array([s.theta1, s.theta1, s.phi2, s.phi2, s.theta1dot, s.theta1dot,
-                          s.phi2dot, s.phi2dot])  # fmt: skip
-        return Sensors(
-            boom_yaw_rad=yaw + b.yaw_zero_rad,
-            boom_elevation_rad=elev + b.elevation_zero_rad,
-            body_pitch_rad=s.phi1 + b.pitch_zero_rad,
-            motor_pos_rad=self._zero + self._dir * joint[:4],
-            motor_vel_radps=self._dir * joint[4:],
-            motor_current_a=self._current.copy(),
+        yaw, elev, pitch, pos, vel, cur = self.sensor_values(
+            s.x, s.z, s.phi1, s.theta1, s.theta1dot, s.phi2, s.phi2dot
+        )
+        return Sensors(yaw, elev, pitch, np.array(pos), np.array(vel), np.array(cur))
+
+    def sensor_values(
+        self,
+        x: float,
+        z: float,
+        phi1: float,
+        theta1: float,
+        theta1dot: float,
+        phi2: float,
+        phi2dot: float,
+    ) -> tuple[float, float, float, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """:meth:`sensors` as plain floats (yaw, elevation, pitch, motor pos, vel, current): the
+        hot loop's form, without building arrays."""  # fmt: skip
+        b = self._boom
+        sin_e = (z - b[1]) / b[0]
+        elev = math.asin(-1.0 if sin_e < -1.0 else 1.0 if sin_e > 1.0 else sin_e)
+        yaw = x / (b[0] * math.cos(elev))
+        (d0, d1, d2, d3), (z0, z1, z2, z3) = self._dirs, self._zeros
+        return (
+            yaw + b[2],
+            elev + b[3],
+            phi1 + b[4],
+            (z0 + d0 * theta1, z1 + d1 * theta1, z2 + d2 * phi2, z3 + d3 * phi2),
+            (d0 * theta1dot, d1 * theta1dot, d2 * phi2dot, d3 * phi2dot),
+            self._current_t,
         )
 
     # ------------------------------------------------------------------------------ stepping
 
-    def step(self, dt: float, motor_torque_nm: np.ndarray) -> None:
+    def step(self, dt: float, motor_torque_nm: Sequence[float]) -> None:
         """Advance ``dt`` seconds under per-motor torques (motor frames), saturated at stall."""
-        p = self.params
-        n = max(1, int(round(dt * p.physics_hz)))
-        h = 1.0 / p.physics_hz
-        stall = p.motor_stall_nm
-        tau = [min(max(float(v), -stall), stall) for v in motor_torque_nm]
-        if len(tau) != 4:
+        n = max(1, int(round(dt * self._hz)))
+        h = 1.0 / self._hz
+        stall = self._stall
+        if len(motor_torque_nm) != 4:
             raise ValueError("motor_torque_nm needs one torque per motor (4)")
+        tau = [stall if v > stall else -stall if v < -stall else float(v) for v in motor_torque_nm]
         if tau != self._tau_last:
             self._tau_last = tau
             self.applied_motor_torque_nm = np.array(tau)
@@ -336,61 +433,114 @@ class HopperSim:
                 self._current = self.applied_motor_torque_nm / self._kt
             else:
                 self._current = np.asarray(self.profile.torque.current(tau), dtype=np.float64)
+            self._current_t = tuple(self._current.tolist())
         d = self._dirs
         tau_h = d[0] * tau[0] + d[1] * tau[1]
         tau_t = d[2] * tau[2] + d[3] * tau[3]
         self.applied_joint_torque_nm = (tau_h, tau_t)
-        chassis, thigh, tail, toe = self._cp_bodies
         space = self.space
-        get_p, get_v = _cp.cpBodyGetPosition, _cp.cpBodyGetVelocity
-        set_f, set_t, cp_step = _cp.cpBodySetForce, _cp.cpBodySetTorque, _cp.cpSpaceStep
-        at_point = _cp.cpBodyApplyForceAtWorldPoint
-        tau_c = -tau_h - tau_t
-        k, c, rest = self._k, self._c, p.leg_length_m
-        toe_weight = p.toe_mass_kg * p.gravity_mps2
-        sqrt = math.sqrt
         if space._bodies_to_check:
             space.step(0.0)  # let pymunk validate newly added bodies once
         space._locked = True
         try:
-            for _ in range(n):
-                # The shank: a linear spring and a real (explicit) damper along hip -> toe.
-                # pymunk's DampedSpring damps with the two bodies' own masses only, which is not
-                # a physical damper when the thigh is pinned to a heavy chassis.
-                hp, hv, tp, tv = get_p(thigh), get_v(thigh), get_p(toe), get_v(toe)
-                dx, dz = tp.x - hp.x, tp.y - hp.y
-                length = sqrt(dx * dx + dz * dz)
-                ux, uz = dx / length, dz / length
-                ldot = ux * (tv.x - hv.x) + uz * (tv.y - hv.y)
-                # pymunk moves positions first in a step, then applies forces: evaluate the spring
-                # at the position it will act at (a one-step lag is negative damping k*h, 6 % of c)
-                f = k * (rest - length - h * ldot) - c * ldot
-                if f * uz < toe_weight and self._in_contact:  # the leg presses the toe down
-                    self._t_loaded = self._t_end  # the ground force is still > 0 at this time
-                set_f(toe, (f * ux, f * uz))
-                set_t(chassis, tau_c)  # before the force below, which adds its own moment
-                at_point(chassis, (-f * ux, -f * uz), hp)  # on the heavy chassis, at the hip
-                set_t(thigh, tau_h)
-                set_t(tail, tau_t)
-                self._n += 1
-                self._t_end = self._n * h
-                cp_step(space._space, h)
+            if self._views is None:
+                self._substeps_accessors(n, h, tau_h, tau_t)
+            else:
+                self._substeps(n, h, tau_h, tau_t)
         finally:
             space._locked = False
         self._check()
 
+    def _substeps(self, n: int, h: float, tau_h: float, tau_t: float) -> None:
+        """``n`` physics steps of ``h`` under constant joint torques, reading and writing the
+        bodies through their memory views (see :func:`_body_view`).
+
+        The shank: a linear spring and a real (explicit) damper along hip -> toe, applied here
+        each step. pymunk's DampedSpring damps with the two bodies' own masses only, which is
+        not a physical damper when the thigh is pinned to a heavy chassis. pymunk moves
+        positions first in a step, then applies forces: the spring is evaluated at the position
+        it will act at (a one-step lag is negative damping k*h, 6 % of c at 2 kHz).
+        """
+        ch, th, ta, to = self._views  # type: ignore[misc]
+        k, c, rest = self._k, self._c, self._rest
+        khc = k * h + c
+        toe_weight = self._toe_weight
+        tau_c = -tau_h - tau_t
+        sqrt, cp_step, space = math.sqrt, _cp.cpSpaceStep, self.space._space
+        nn = self._n
+        # literal offsets into the cpBody views (p = 8, 9; v = 10, 11; f = 12, 13; torque = 16):
+        # this loop runs at 2 kHz and every global name lookup counts
+        for _ in range(n):
+            hx, hz = th[8], th[9]  # the thigh's CoG is the hip
+            dx, dz = to[8] - hx, to[9] - hz
+            length = sqrt(dx * dx + dz * dz)
+            ux, uz = dx / length, dz / length
+            ldot = ux * (to[10] - th[10]) + uz * (to[11] - th[11])
+            f = k * (rest - length) - khc * ldot
+            fx, fz = f * ux, f * uz
+            if fz < toe_weight and self._in_contact:  # the leg presses the toe down
+                self._t_loaded = nn * h  # the ground force is still > 0 at this time
+            to[12] = fx
+            to[13] = fz
+            # -f on the heavy chassis at the hip: the force, and its moment about the CoG
+            ch[12] = -fx
+            ch[13] = -fz
+            ch[16] = tau_c - (hx - ch[8]) * fz + (hz - ch[9]) * fx
+            th[16] = tau_h
+            ta[16] = tau_t
+            nn += 1
+            self._t_end = nn * h  # the contact callbacks read it during the step
+            cp_step(space, h)
+        self._n = nn
+
+    def _substeps_accessors(self, n: int, h: float, tau_h: float, tau_t: float) -> None:
+        """:meth:`_substeps` through pymunk's accessor calls."""
+        chassis, thigh, tail, toe = self._cp_bodies
+        get_p, get_v = _cp.cpBodyGetPosition, _cp.cpBodyGetVelocity
+        set_f, set_t, cp_step = _cp.cpBodySetForce, _cp.cpBodySetTorque, _cp.cpSpaceStep
+        at_point = _cp.cpBodyApplyForceAtWorldPoint
+        tau_c = -tau_h - tau_t
+        k, c, rest = self._k, self._c, self._rest
+        toe_weight = self._toe_weight
+        sqrt = math.sqrt
+        for _ in range(n):
+            hp, hv, tp, tv = get_p(thigh), get_v(thigh), get_p(toe), get_v(toe)
+            dx, dz = tp.x - hp.x, tp.y - hp.y
+            length = sqrt(dx * dx + dz * dz)
+            ux, uz = dx / length, dz / length
+            ldot = ux * (tv.x - hv.x) + uz * (tv.y - hv.y)
+            f = k * (rest - length - h * ldot) - c * ldot
+            if f * uz < toe_weight and self._in_contact:
+                self._t_loaded = self._t_end
+            set_f(toe, (f * ux, f * uz))
+            set_t(chassis, tau_c)  # before the force below, which adds its own moment
+            at_point(chassis, (-f * ux, -f * uz), hp)
+            set_t(thigh, tau_h)
+            set_t(tail, tau_t)
+            self._n += 1
+            self._t_end = self._n * h
+            cp_step(self.space._space, h)
+
     def _check(self) -> None:
         """Slip and fall detection, once per call to :meth:`step`."""
-        t = self.t
-        loaded = t - self._t_loaded < 2.0 / self.params.physics_hz
-        if self._in_contact and loaded and t - self._t_begin > SLIP_GRACE_S:
-            slipping = abs(_cp.cpBodyGetVelocity(self.toe._body).x) > SLIP_SPEED_MPS
+        t = self._n / self._hz
+        views = self._views
+        if (
+            self._in_contact
+            and t - self._t_loaded < 2.0 / self._hz
+            and t - self._t_begin > SLIP_GRACE_S
+        ):
+            vx = views[3][_V] if views is not None else _cp.cpBodyGetVelocity(self.toe._body).x
+            slipping = abs(vx) > SLIP_SPEED_MPS
             if slipping and not self._slipping:
                 self.events.append(("slip", t))
             self._slipping = slipping
         if not self._fallen:
-            c = self.chassis._body
-            z = _cp.cpBodyGetPosition(c).y
-            if z < FALL_HEIGHT_M or abs(_cp.cpBodyGetAngle(c)) > FALL_PITCH_RAD:
+            if views is not None:
+                z, a = views[1][_P + 1], views[0][_A]  # the hip (thigh CoG), the pitch
+            else:
+                c = self.chassis._body
+                z, a = _cp.cpBodyGetPosition(c).y, _cp.cpBodyGetAngle(c)
+            if z < FALL_HEIGHT_M or abs(a) > FALL_PITCH_RAD:
                 self._fallen = True
                 self.events.append(("fall", t))

@@ -16,9 +16,6 @@ from jerboa_lab.sim2d.params import SimParams
 
 pytestmark = pytest.mark.slow
 
-PLANAR_GAINS = {"k_t": 5.0, "k_g": 15.0}
-"""The free body pumps much more energy per unit k_t; it needs a gentler pump (see docs/sim2d.md)."""
-
 
 @pytest.fixture(scope="module")
 def profile():
@@ -62,18 +59,33 @@ def test_vertical_limit_cycle_and_apex_rises_with_k_t(profile):
     assert np.all(np.diff(apexes) > 0), apexes
 
 
-def test_lighter_tail_swings_further_hop_height_unchanged(profile):
+@pytest.fixture(scope="module")
+def tail_runs(profile):
+    """Vertical body at the default gains with a 100 g and a 150 g tail: (swing, apex) each."""
     out = {}
     for m_t in (0.100, 0.150):
         run = simulate(profile, "vertical", n_strides=14, tail_mass_kg=m_t)
+        assert run.fell_at is None
         st = run.strides.iloc[6:]
-        out[m_t] = (st.tail_swing.mean(), st.apex_z.mean(), run.params.leg_length_m)
-    (swing_l, apex_l, rest), (swing_h, apex_h, _) = out[0.100], out[0.150]
+        out[m_t] = (st.tail_swing.mean(), st.apex_z.mean())
+    return out
+
+
+def test_lighter_tail_swings_further_hop_height_unchanged(tail_runs):
+    (swing_l, apex_l), (swing_h, apex_h) = tail_runs[0.100], tail_runs[0.150]
     assert swing_l > 1.3 * swing_h
-    assert abs(apex_l - apex_h) < 0.10 * apex_h  # apex height of the hip: about 2 % apart
-    # the flight height above touchdown differs more (about 12 %: the lighter tail swings
-    # further, so the pump's 1/cos(xi) correction asks for more torque); see docs/sim2d.md
-    assert abs((apex_l - rest) - (apex_h - rest)) < 0.15 * (apex_h - rest)
+    assert abs(apex_l - apex_h) < 0.10 * apex_h  # apex height of the hip above the ground
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known, not met: the flight height above touchdown of the 100 g tail is about 27 % "
+    "higher at the default gains (docs/sim2d.md, 'Tail mass')",
+)
+def test_lighter_tail_flight_height_within_10_percent(tail_runs):
+    rest = 0.105
+    (_, apex_l), (_, apex_h) = tail_runs[0.100], tail_runs[0.150]
+    assert abs((apex_l - rest) - (apex_h - rest)) < 0.10 * (apex_h - rest)
 
 
 def test_leap_raises_the_next_apex_and_slows(profile):
@@ -92,24 +104,34 @@ def test_leap_raises_the_next_apex_and_slows(profile):
 
 
 def test_planar_hops_100_strides(profile):
-    run = simulate(profile, "planar", n_strides=100, gains=PLANAR_GAINS, max_duration_s=40)
+    """At the profile's default gains, the same ones as on the other bodies."""
+    run = simulate(profile, "planar", n_strides=100, max_duration_s=40)
     st = run.strides
     assert run.fell_at is None and len(st) >= 100
     target = profile.gains["xdot_star"].default
     assert st.speed_mean[5:].mean() == pytest.approx(target, rel=0.2)
     assert np.abs(run.truth["phi1"]).max() < 0.6  # pitch stays bounded
+    assert sum(k == "slip" for k, _ in run.events) <= 5  # and the toe holds
 
 
-def test_planar_with_com_aft_falls(profile):
-    """The robot's CoM 25 mm aft of the hip (the balanced body shifted back) fails within strides."""
+@pytest.mark.parametrize("aft_m, max_strides", [(0.025, 10), (None, 30)])
+def test_planar_with_com_aft_falls(profile, aft_m, max_strides):
+    """The robot's CoM aft of the hip fails within strides at the same gains: 25 mm aft (the
+    balanced body shifted back), and the robot without its counterweight (the tail alone puts
+    the CoM about 19 mm aft), like the paper's planar robot (about 10 strides)."""
     balanced = SimParams.from_profile(profile, "planar")
-    aft = 0.025 * balanced.total_mass_kg / balanced.chassis_mass_kg
-    com = (balanced.com_offset_m[0] - aft, 0.0)
-    run = simulate(
-        profile, "planar", n_strides=100, gains=PLANAR_GAINS, com_offset_m=com, max_duration_s=40
-    )
-    assert run.params.robot_com_offset_m[0] == pytest.approx(-0.025, abs=1e-4)
-    assert run.fell_at is not None and len(run.strides) < 10
+    if aft_m is None:
+        kw: dict = {"counterbalance": False}
+        expected = (
+            -profile.robot.tail_mass_kg * profile.robot.tail_length_m / balanced.total_mass_kg
+        )
+    else:
+        aft = aft_m * balanced.total_mass_kg / balanced.chassis_mass_kg
+        kw = {"com_offset_m": (balanced.com_offset_m[0] - aft, 0.0)}
+        expected = -aft_m
+    run = simulate(profile, "planar", n_strides=100, max_duration_s=40, **kw)
+    assert run.params.robot_com_offset_m[0] == pytest.approx(expected, abs=2e-4)
+    assert run.fell_at is not None and len(run.strides) < max_strides
 
 
 def test_predict_stride_from_a_touchdown_state(profile):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jerboa_lab.model.frames import ESTOP_MAGIC, AckStatus, Body, Fault, Mode
-from jerboa_lab.model.profile import load_profile
+from jerboa_lab.model.profile import MOTORS, load_profile
 from jerboa_lab.sim2d.firmware import HEARTBEAT_TIMEOUT_S, Firmware
 from jerboa_lab.sim2d.headless import SimLoop
 
@@ -168,3 +168,30 @@ def test_standing_robot_holds_its_tail(profile):
     assert loop.firmware.mode == Mode.STANCE
     # the tail sags at first, then is held (uncontrolled, the 150 g tail swings round its joint)
     assert np.abs(phi2[-500:]).max() < 0.3
+
+
+@pytest.mark.parametrize("body", ["vertical", "point-mass", "planar"])
+@pytest.mark.parametrize("theta1", [0.0, 0.2])
+def test_pump_torque_gives_the_commanded_leg_acceleration(profile, body, theta1):
+    """The pump's torque, applied to the simulated robot standing on its leg, changes the leg's
+    radial acceleration by the commanded -g_v (chi'' = +g_v) on every body: on the planar body
+    the free pitch makes the same torque about 2.4x as effective, which the firmware's mapping
+    must account for (otherwise the planar robot pumps itself until its toe slips)."""
+    from jerboa_lab.sim2d.model import HopperSim, TrueState
+    from jerboa_lab.sim2d.params import SimParams
+
+    params = SimParams.from_profile(profile, body)
+    fw = Firmware(profile, body)
+    gv = 3.0
+    tau = fw._pump_torque(gv, theta1, 0.0)
+    d = [profile.motors[m].direction for m in MOTORS]
+    start = TrueState(z=0.094, theta2=0.094, theta1=theta1, in_contact=True)
+    dt = 0.002
+
+    def radial_speed(torque: float) -> float:
+        sim = HopperSim(params, initial=start, profile=profile)
+        sim.step(dt, [0.0, 0.0, d[2] * torque / 2, d[3] * torque / 2])
+        return sim.state.theta2dot
+
+    acc = (radial_speed(tau) - radial_speed(0.0)) / dt
+    assert acc == pytest.approx(-gv, rel=0.08)

@@ -204,3 +204,25 @@ def test_params_validation(profile):
     assert bal.robot_com_offset_m[0] == pytest.approx(0.0, abs=1e-12)
     raw = SimParams.from_profile(profile, "planar", counterbalance=False)
     assert raw.robot_com_offset_m[0] == pytest.approx(-0.150 * 0.3 / raw.total_mass_kg)
+
+
+def test_memory_view_hot_loop_matches_pymunk_accessors(profile):
+    """The hot loop reads and writes the bodies through memory views over pymunk's cpBody; the
+    fallback through pymunk's accessor calls must give the same trajectory (and the views must
+    be in use on this pymunk)."""
+    rng = np.random.default_rng(3)
+    torques = rng.uniform(-3.0, 3.0, size=(150, 4))
+    start = TrueState(z=0.13, xdot=0.3, phi1=0.05, phi2=0.1)
+    fast = _sim(profile, "planar", initial=start)
+    slow = _sim(profile, "planar", initial=start)
+    assert fast._views is not None
+    slow._views = None
+    for tau in torques:
+        fast.step(0.002, tau)
+        slow.step(0.002, tau)
+    a, b = fast.state, slow.state
+    for name in ("x", "z", "xdot", "zdot", "phi1", "theta1", "theta2", "phi2", "leg_force_n"):
+        # the same physics; only the rounding of the force expression differs
+        assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-6, abs=1e-6), name
+    assert [k for k, _ in fast.events] == [k for k, _ in slow.events]
+    assert any(k == "td" for k, _ in fast.events)  # the comparison includes ground contact
