@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report", "composition figure, return maps and stride summary -> html/pdf/png"),
     "export": ("export", "export a log to a Rerun recording (.rrd)"),
     "calibrate": ("calibrate", "zero offsets from a stationary pose -> calibration file"),
+    "inertia": ("inertia", "estimate i_b/i_t from a hanging-at-CoM tail-swing log"),
     "profile": ("profile_cmd", "show or check a robot profile (DBC + calibration)"),
     "bench": ("bench", "run every benchmark and rewrite docs/benchmarks.md"),
 }
