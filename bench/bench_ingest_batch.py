@@ -13,19 +13,28 @@ Measured side by side in one run (see docs/benchmarks.md for the targets):
 6. peak traced memory (tracemalloc) of read + telemetry, against the telemetry table's size.
 
     python bench/bench_ingest_batch.py                 # the full hour (~18M frames)
-    python bench/bench_ingest_batch.py --seconds 120   # a quick look
+    python bench/bench_ingest_batch.py --minutes 2     # a quick look
+
+``run(repeats, minutes=60)`` is the entry point of bench/run.py: the synthetic recording is
+generated once and cached (under the temp directory, keyed by length, profile hash and format
+version), so repeats and later runs only read it; repeats of the slow steps stop at a time budget.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import statistics
+import sys
 import tempfile
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import Result  # noqa: E402
 
 from jerboa_lab.model.frames import FrameBatch
 from jerboa_lab.model.profile import load_profile
@@ -176,15 +185,199 @@ def third_party_slice(kind: str, fb: FrameBatch, path: Path) -> tuple[float, flo
     return t_ours, t_raw, n_raw
 
 
+SYNTH_VERSION = 1  # bump when synthetic_bus changes: the cached recordings are then rebuilt
+
+
+def cache_dir() -> Path:
+    d = Path(tempfile.gettempdir()) / "jerboa-bench-cache"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def write_recording(path: Path, profile, fb: FrameBatch) -> None:
+    """The frames through RecordingWriter in 10 s batches, as a converter hands them over."""
+    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+
+    tmp = path.with_suffix(".partial")
+    with RecordingWriter(tmp, profile, metadata={"body": "planar", "notes": "benchmark"}) as w:
+        step = 5122 * 10
+        for i in range(0, len(fb), step):
+            w.write_frames(fb.take(slice(i, i + step)))
+    tmp.replace(path)
+
+
+def recording(profile, minutes: float) -> tuple[Path, int]:
+    """A cached synthetic recording of ``minutes`` of the bus, and its frame count."""
+    from jerboa_lab.ingest.mcapfmt import FORMAT_VERSION
+
+    key = f"{profile.hash[:12]}-v{FORMAT_VERSION}-s{SYNTH_VERSION}"
+    path = cache_dir() / f"bus-{minutes:g}min-{key}.mcap"
+    count = path.with_suffix(".frames")
+    if path.exists() and count.exists():
+        return path, int(count.read_text())
+    for old in cache_dir().glob("bus-*"):  # recordings of another profile or format: stale
+        if key not in old.name:
+            old.unlink(missing_ok=True)
+    fb = synthetic_bus(profile, minutes * 60.0)
+    write_recording(path, profile, fb)
+    count.write_text(str(len(fb)))
+    return path, len(fb)
+
+
+def cpu_repeats(fn, repeats: int, budget_s: float) -> list[float]:
+    """Process-CPU seconds of up to ``repeats`` calls (at least one), stopping at ``budget_s``."""
+    times: list[float] = []
+    t_end = time.perf_counter() + budget_s
+    for _ in range(max(1, repeats)):
+        c = time.process_time()
+        fn()
+        times.append(time.process_time() - c)
+        if time.perf_counter() > t_end:
+            break
+    return times
+
+
+def batch_ingest(path: Path, profile, n: int) -> None:
+    """The batch path measured: CRC-validated read of the recording, then the telemetry table."""
+    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.model.convert import frames_to_telemetry
+
+    rec = read_recording(path)
+    assert len(rec.frames) == n and not rec.problems, rec.problems
+    frames_to_telemetry(rec.frames, profile, source=str(path))
+
+
+def _spread(times: list[float], unit: str = "CPU s") -> str:
+    return f"min {min(times):.3g} / max {max(times):.3g} {unit} over {len(times)} runs"
+
+
+def run(
+    repeats: int = 5,
+    minutes: float = 60.0,
+    slice_s: float = 10.0,
+    budget_s: float = 60.0,
+) -> list[Result]:
+    """Batch ingest figures beside their references, measured in this run on the same data."""
+    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.model.convert import frames_to_telemetry
+
+    prof = load_profile()
+    path, n = recording(prof, minutes)
+    size = path.stat().st_size
+    label = f"{minutes:g} min recording ({n / 1e6:.1f}M frames, {size / 1e6:.0f} MB)"
+    out: list[Result] = []
+
+    # 1. batch: read + telemetry, against the naive one-message-per-frame path on a slice
+    rec = read_recording(path)
+    cut = int(np.searchsorted(rec.frames.t, rec.frames.t[0] + slice_s))
+    sl = rec.frames.take(slice(0, cut))
+    del rec
+    frames_to_telemetry(sl, prof)  # warm-up: imports and first-call costs are not the figure
+    batch = cpu_repeats(lambda: batch_ingest(path, prof, n), repeats, budget_s)
+    reads = cpu_repeats(lambda: read_recording(path), repeats, budget_s / 4)
+    c_batch, c_read = statistics.median(batch), statistics.median(reads)
+    fps = n / c_batch
+    work = Path(tempfile.mkdtemp(prefix="jerboa-bench-"))
+    naive_fps = 1.0 / naive_slice(prof, sl, work / "naive.mcap")
+    out.append(
+        Result(
+            name=f"batch ingest: read_recording + frames_to_telemetry, {label}",
+            ours=fps,
+            unit="frames/CPU-s",
+            reference=naive_fps,
+            reference_name=f"naive: 1 MCAP msg/frame, mcap iteration + cantools decode ({slice_s:g} s slice)",
+            target=">= 4.5e6 frames/s and >= 10x naive",
+            passed=fps >= 4.5e6 and fps >= 10 * naive_fps,
+            spread=_spread(batch),
+            note=(
+                f"read_recording alone {n / c_read / 1e6:.1f}M frames/CPU-s; the rest is "
+                f"frames_to_telemetry; {size / n:.2f} B/frame on disk. CPU time of this process "
+                "(the machine is shared)."
+            ),
+        )
+    )
+
+    # 2. our reader vs mcap's raw iteration of the same file
+    def raw_iter() -> None:
+        mcap_raw_iteration(path)
+
+    raw = cpu_repeats(raw_iter, max(1, repeats // 2), budget_s / 2)
+    out.append(
+        Result(
+            name=f"read_recording (frames out) vs mcap raw iteration, same {minutes:g} min file",
+            ours=c_read,
+            unit="CPU s",
+            reference=statistics.median(raw),
+            reference_name="mcap make_reader(validate_crcs=True).iter_messages()",
+            target="<= 1x (faster than mcap only iterating)",
+            passed=c_read <= statistics.median(raw),
+            spread=_spread(reads),
+        )
+    )
+
+    # 3. third-party frame files, one message per frame: read_mcap vs mcap's raw iteration
+    for kind in ("ros2", "json", "protobuf"):
+        t_ours, t_raw, n_raw = third_party_slice(kind, sl, work / f"{kind}.mcap")
+        out.append(
+            Result(
+                name=f"third-party {kind} frames, 1 msg/frame ({n_raw:,} msgs): read_mcap",
+                ours=t_ours,
+                unit="CPU s",
+                reference=t_raw,
+                reference_name="mcap raw iteration of the same file",
+                target="<= 1.5x",
+                passed=t_ours <= 1.5 * t_raw,
+                note="one run each (the files are small)" if kind == "ros2" else "",
+            )
+        )
+
+    # 4. peak memory of the public batch path (jerboa_lab.load) against the telemetry table
+    from jerboa_lab.ingest import load
+
+    del sl
+    gc.collect()
+    tracemalloc.start()
+    tel = load(path, profile=prof)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    out.append(
+        Result(
+            name=f"peak traced memory of jerboa_lab.load (read + telemetry), {minutes:g} min",
+            ours=peak / 1e6,
+            unit="MB",
+            reference=tel.nbytes / 1e6,
+            reference_name="the telemetry table",
+            target="<= 2x",
+            passed=peak <= 2 * tel.nbytes,
+            note="tracemalloc (numpy buffers included), one run",
+        )
+    )
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--seconds", type=float, default=3600.0, help="recording length (1 hour)")
+    ap.add_argument("--minutes", type=float, default=None, help="recording length (default 60)")
+    ap.add_argument("--seconds", type=float, default=3600.0, help="recording length in seconds")
     ap.add_argument("--naive-seconds", type=float, default=10.0, help="slice for the naive path")
     ap.add_argument("--ros2-seconds", type=float, default=30.0, help="slice for third-party files")
     ap.add_argument("--dir", type=Path, default=None, help="where to write (default: a temp dir)")
+    ap.add_argument(
+        "--results", action="store_true", help="print run()'s Result rows (cached file, repeats)"
+    )
+    ap.add_argument("--repeats", type=int, default=5, help="with --results")
     args = ap.parse_args()
+    if args.minutes is not None:
+        args.seconds = args.minutes * 60.0
+    if args.results:
+        for r in run(args.repeats, minutes=args.seconds / 60.0, slice_s=args.naive_seconds):
+            print(
+                f"{r.name}: {r.ours:,.4g} {r.unit}; ref {r.reference} ({r.reference_name}); "
+                f"{r.target}: {r.passed}; {r.spread} {r.note}"
+            )
+        return
 
     from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_recording
     from jerboa_lab.model.convert import frames_to_telemetry

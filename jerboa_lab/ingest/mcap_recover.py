@@ -267,6 +267,7 @@ class McapScan:
     data_end: int | None = None  # offset of the DataEnd record
     _buf: Any = None
     _closer: Any = None
+    _trusted: set[tuple[int, int]] = field(default_factory=set)  # (opcode, id) from the summary
 
     @property
     def chunks(self) -> list[ChunkRef]:
@@ -377,6 +378,8 @@ def _lz4_bounded(raw: memoryview, usize: int) -> bytes:
     size = lz4.frame.get_frame_info(bytes(raw[:32])).get("content_size", 0)
     if size and size != usize:
         raise ValueError(f"lz4 frame holds {size} bytes, chunk header says {usize}")
+    if size:  # two independent sizes agree (the frame's is under its header checksum)
+        return lz4.frame.decompress(bytes(raw))
     return _read_bounded(lz4.frame.LZ4FrameFile(io.BytesIO(bytes(raw))), usize)
 
 
@@ -507,21 +510,33 @@ def _uniform_run(
     )
 
 
-def _read_schema_or_channel(op: int, b: _Body, scan: McapScan) -> None:
+def _read_schema_or_channel(op: int, b: _Body, scan: McapScan, trust: bool = False) -> None:
+    """Add a Schema or Channel record to the scan. Records from a CRC-validated summary
+    (``trust``) win over differing copies elsewhere, which are damaged: those are reported."""
+    start = b.pos
+    rec: SchemaRec | ChannelRec
     if op == OP_SCHEMA:
         sid = b.u16()
         name = b.string()
         enc = b.string()
-        data = b.raw(b.u32())
-        if sid != 0:
-            scan.schemas[sid] = SchemaRec(sid, name, enc, data)
+        rec = SchemaRec(sid, name, enc, b.raw(b.u32()))
+        if sid == 0:
+            return
+        table: dict[int, Any] = scan.schemas
     else:
-        cid = b.u16()
-        sid = b.u16()
-        topic = b.string()
-        enc = b.string()
-        meta = b.str_map()
-        scan.channels[cid] = ChannelRec(cid, sid, topic, enc, meta)
+        rec = ChannelRec(b.u16(), b.u16(), b.string(), b.string(), b.str_map())
+        table = scan.channels
+    key = (op, rec.id)
+    if trust:
+        scan._trusted.add(key)
+    elif key in scan._trusted:
+        if table[rec.id] != rec:
+            scan.problems.append(
+                f"{OP_NAMES[op]} {rec.id} record at byte {start - 9} differs from the summary's "
+                "CRC-validated copy (damaged): the summary's is used"
+            )
+        return
+    table[rec.id] = rec
 
 
 # ------------------------------------------------------------------------------ the scan
@@ -552,7 +567,8 @@ def scan_mcap(
     """Scan an MCAP file's records. Raises only when nothing at all can be recovered.
 
     Raises :class:`InputFormatError` if the file is not MCAP, :class:`TruncatedFileError` if it
-    ends before its Header record is complete.
+    ends inside its magic. A file cut later (even inside its Header) is scanned and reported;
+    the readers above raise :class:`TruncatedFileError` when such a scan found no channel at all.
     """
     buf, name, closer = _open(source)
     total = len(buf)
@@ -568,21 +584,52 @@ def scan_mcap(
         )
     chunk_index = _read_summary(buf, scan, validate_crcs)
     known_chunks = sorted(chunk_index)
-    pos = 8
+    pos = scan.bytes_recovered = 8
     limit = total - (len(MAGIC) if scan.has_footer else 0)
     pending: list[int] = []  # loose message record offsets (outside chunks)
     last_chunk: ChunkRef | None = None
     mx_ids: set[int] = set()  # channel ids of the MessageIndex records after last_chunk
     saw_header = False
+    prev = 7  # start of the last record walked (7: before the first)
     while pos < limit:
         if pos + 9 > limit:
             _truncate(scan, pos, f"record header cut off at byte {pos}")
             break
         op, n = _REC.unpack_from(buf, pos)
         nxt = pos + 9 + n
+        flipped: ChunkRef | None = None
+        if op == OP_MESSAGE_INDEX and last_chunk is not None and nxt <= limit:
+            m = _U32.unpack_from(buf, pos + 11)[0] if n >= 6 else -1
+            if 0 <= m <= n - 6 and not m % 16:  # (records may carry padding: spec)
+                cid = _U16.unpack_from(buf, pos + 9)[0]  # the hot record of the scan: no _Body
+                mx_ids.add(cid if cid in scan.channels else -1)  # -1: the index is not trusted
+                prev, pos = pos, nxt
+                scan.bytes_recovered = pos
+                continue
+            flipped = _as_chunk(buf, pos, nxt, chunk_index.get(pos))
+            if flipped is None:
+                mx_ids.add(-1)
+                scan.problems.append(
+                    f"malformed MessageIndex record at byte {pos}: ignored (its chunk is read whole)"
+                )
+                prev, pos = pos, nxt
+                scan.bytes_recovered = pos
+                continue
+        elif op != OP_CHUNK and _one_bit(op ^ OP_CHUNK) and nxt <= limit:
+            flipped = _as_chunk(buf, pos, nxt, chunk_index.get(pos))
+        if flipped is not None:
+            scan.problems.append(
+                f"record at byte {pos} has opcode {op:#04x} but is a well-formed Chunk (a damaged "
+                "opcode): read as a chunk, its CRC decides"
+            )
+            op = OP_CHUNK
         bad_op = op == 0 or (OP_DATA_END < op < 0x80)
         if bad_op or nxt > limit:
-            resync = _resync(buf, pos, limit, known_chunks)
+            # the damage may be in the previous record's length: search from just after its start
+            skip = {c.offset for c in scan.chunks} | {pos}
+            resync = _resync(buf, prev, limit, [c for c in known_chunks if c not in skip])
+            while resync is not None and resync in skip:
+                resync = _resync(buf, resync, limit, [c for c in known_chunks if c not in skip])
             if nxt > limit and not bad_op and not scan.has_footer and resync is None:
                 _truncate(
                     scan,
@@ -593,7 +640,7 @@ def scan_mcap(
             scan.problems.append(
                 f"corrupt record framing at byte {pos} (opcode {op:#04x}, length {n}): "
                 + (
-                    f"skipped {resync - pos} bytes to the next chunk at byte {resync}"
+                    f"re-synchronised on the chunk at byte {resync}"
                     if resync
                     else "no later chunk found, rest of file skipped"
                 )
@@ -603,16 +650,11 @@ def scan_mcap(
                 break
             pos = resync
             continue
-        if op == OP_MESSAGE_INDEX and last_chunk is not None and n >= 2:
-            mx_ids.add(_U16.unpack_from(buf, pos + 9)[0])  # the hot record of the scan: no _Body
-            pos = nxt
-            scan.bytes_recovered = pos
-            continue
         if op != OP_MESSAGE and pending:
             scan.items.append(_loose_block(buf, pending))
             pending = []
         if op != OP_MESSAGE_INDEX and last_chunk is not None:
-            if last_chunk.channel_ids is None and mx_ids:
+            if last_chunk.channel_ids is None and mx_ids and -1 not in mx_ids:
                 last_chunk.channel_ids = mx_ids  # complete: another record follows the indexes
             last_chunk, mx_ids = None, set()
         body = _Body(buf, pos + 9, nxt)
@@ -622,11 +664,10 @@ def scan_mcap(
                     raise _Malformed("shorter than its fixed fields")
                 pending.append(pos)
             elif op == OP_CHUNK:
-                last_chunk = _read_chunk(body, pos, nxt, chunk_index.get(pos))
+                last_chunk = flipped or _read_chunk(body, pos, nxt, chunk_index.get(pos))
                 scan.items.append(last_chunk)
             elif op == OP_MESSAGE_INDEX:
-                if last_chunk is not None:
-                    mx_ids.add(body.u16())
+                pass  # not after a chunk: nothing to index
             elif op in (OP_SCHEMA, OP_CHANNEL):
                 _read_schema_or_channel(op, body, scan)
             elif op == OP_HEADER:
@@ -639,6 +680,8 @@ def scan_mcap(
                 mname = body.string()
                 scan.metadata.append((mname, body.str_map()))
             elif op == OP_DATA_END:
+                if n != 4:
+                    raise _Malformed(f"DataEnd body of {n} bytes, not 4 (a damaged opcode?)")
                 crc = body.u32()
                 scan.data_end = pos
                 if validate_crcs and crc != 0:
@@ -650,6 +693,8 @@ def scan_mcap(
                 scan.bytes_recovered = nxt
                 break
             elif op == OP_FOOTER:
+                if n != _FOOTER.size or nxt + len(MAGIC) != total:
+                    raise _Malformed("a Footer inside the data section (a damaged opcode?)")
                 scan.bytes_recovered = nxt
                 break
             # other opcodes (summary-section records in the data section, private records) are skipped
@@ -657,10 +702,19 @@ def scan_mcap(
             scan.problems.append(
                 f"malformed {OP_NAMES.get(op, f'opcode {op:#04x}')} record at byte {pos}: {e}: skipped"
             )
-        pos = nxt
+        prev, pos = pos, nxt
         scan.bytes_recovered = pos
     if pending:
         scan.items.append(_loose_block(buf, pending))
+    found = {c.offset for c in scan.chunks}
+    lost = [c for c in known_chunks if c not in found and c < scan.bytes_recovered]
+    if lost:
+        scan.problems.append(
+            f"{len(lost)} chunk(s) listed in the summary's chunk index were not found by the record "
+            f"scan (damaged framing), at byte(s) {', '.join(map(str, lost[:5]))}"
+            + (" ..." if len(lost) > 5 else "")
+            + ": their messages are lost"
+        )
     if not saw_header:
         scan.problems.append("no Header record at the start of the file")
     if scan.data_end is not None and not scan.truncated:
@@ -744,6 +798,22 @@ def _read_attachment(b: _Body, pos: int, scan: McapScan, validate_crcs: bool) ->
     scan.attachments.append(AttachmentRec(name, media, log_time, create_time, data))
 
 
+def _one_bit(x: int) -> bool:
+    return x != 0 and not x & (x - 1)
+
+
+def _as_chunk(buf: Any, pos: int, end: int, index_channels: set[int] | None) -> ChunkRef | None:
+    """The record at ``pos`` read as a Chunk, if it is a self-consistent one (else None)."""
+    if end - pos < 9 + 40:
+        return None
+    try:
+        c = _read_chunk(_Body(buf, pos + 9, end), pos, end, index_channels)
+    except (_Malformed, struct.error):
+        return None
+    ok = c.data_start + c.data_len == end and c.start_time <= c.end_time
+    return c if ok else None
+
+
 def _resync(buf: Any, pos: int, limit: int, known_chunks: list[int]) -> int | None:
     """Offset of the next plausible Chunk record after ``pos`` (summary offsets first)."""
     for c in known_chunks:
@@ -784,7 +854,8 @@ def _read_summary(buf: Any, scan: McapScan, validate_crcs: bool) -> dict[int, se
             f"footer points at an impossible summary offset {summary_start}: summary ignored"
         )
         return {}
-    if validate_crcs and crc != 0:
+    validated = validate_crcs and crc != 0
+    if validated:
         got = zlib.crc32(memoryview(buf)[summary_start : fpos + 9 + 16])
         if got != crc:
             scan.problems.append(
@@ -801,7 +872,7 @@ def _read_summary(buf: Any, scan: McapScan, validate_crcs: bool) -> dict[int, se
                 raise _Malformed("record overruns the footer")
             b = _Body(buf, pos + 9, nxt)
             if op in (OP_SCHEMA, OP_CHANNEL):
-                _read_schema_or_channel(op, b, scan)
+                _read_schema_or_channel(op, b, scan, trust=validated)
             elif op == OP_CHUNK_INDEX:
                 _t0, _t1, start, _ln, mlen = _CI_HEAD.unpack_from(buf, pos + 9)
                 m0 = pos + 9 + _CI_HEAD.size

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from jerboa_lab.errors import ConfigError, InputFormatError
+from jerboa_lab.errors import ConfigError, InputFormatError, TruncatedFileError
 from jerboa_lab.ingest.mapping import SignalMapping, as_seconds, get_field, load_mapping
 from jerboa_lab.ingest.mcap_recover import ChannelRec, McapScan, MessageBlock, SchemaRec, scan_mcap
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
@@ -856,6 +856,12 @@ def read_mcap(
     smap = load_mapping(mapping) if mapping is not None else None
     scan = scan_mcap(path)
     try:
+        if scan.truncated and not scan.channels and not scan.items:
+            raise TruncatedFileError(
+                f"{scan.source}: truncated MCAP: it ends at byte {scan.bytes_total}, before any "
+                "channel was written; nothing to recover",
+                recovered=0,
+            )
         if smap is None and mcapfmt.is_recording(scan):
             rec = mcapfmt.recording_from_scan(
                 scan, profile if profile is None else _profile(profile), progress

@@ -326,7 +326,7 @@ class RecordingWriter:
         self._events_cid = self._channel(
             EVENTS_TOPIC, EVENT_SCHEMA, "jsonschema", json.dumps(EVENT_JSONSCHEMA).encode(), "json"
         )
-        toml_bytes = profile.path.read_bytes()
+        toml_bytes = profile.toml_bytes or profile.path.read_bytes()
         dbc_rel = str(tomllib.loads(toml_bytes.decode("utf-8"))["profile"]["dbc"])
         self._metadata(
             "jerboa.recording",
@@ -353,7 +353,9 @@ class RecordingWriter:
         self._metadata("jerboa.profile", prof_meta)
         self._metadata("jerboa.session", {str(k): str(v) for k, v in metadata.items()})
         self.attach(profile.path.name, toml_bytes, "application/toml")
-        self.attach(dbc_rel, profile.dbc_path.read_bytes(), "application/x-dbc")
+        self.attach(
+            dbc_rel, profile.dbc_bytes or profile.dbc_path.read_bytes(), "application/x-dbc"
+        )
         self._f.flush()
 
     # --------------------------------------------------------------------------- plumbing
