@@ -143,7 +143,14 @@ class Codec:
         le = self._words(data, False)
         be = self._words(data, True) if lay.has_big_endian else None
         out: dict[str, np.ndarray] = {}
+        d = np.ascontiguousarray(data, dtype=np.uint8)
         for s in lay.signals.values():
+            if not s.big_endian and not s.is_float and s.shift % 8 == 0 and s.length in (8, 16, 32):
+                # byte-aligned Intel field: read it as a little-endian integer of its own width
+                b = s.shift // 8
+                kind = ("<i" if s.signed else "<u") + str(s.length // 8)
+                out[s.name] = d[:, b : b + s.length // 8].copy().view(kind)[:, 0].astype(np.int64)
+                continue
             w = be if s.big_endian else le
             assert w is not None
             v = (w >> np.uint64(s.shift)) & np.uint64(s.mask)
