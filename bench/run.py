@@ -14,6 +14,7 @@ import argparse
 import datetime as dt
 import importlib.util
 import json
+import os
 import sys
 import time
 import traceback
@@ -55,6 +56,9 @@ def write_doc(results: dict[str, list[Result]], errors: dict[str, str], seconds:
         "",
         f"- machine: {machine()}",
         f"- date: {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; whole run {seconds:.0f} s",
+        f"- load average (1/5/15 min) at the end of the run: {'/'.join(f'{x:.1f}' for x in os.getloadavg())}"
+        " — figures are process CPU time where the benchmark says so, because wall time on a"
+        " shared machine is noisy",
         "",
         "| benchmark | ours | unit | reference | ratio | target | result | spread |",
         "|---|---|---|---|---|---|---|---|",
