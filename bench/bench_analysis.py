@@ -53,7 +53,7 @@ def tile_telemetry(tel, copies: int):
     return Telemetry(cols, tel.meta)
 
 
-def part1(repeat: int) -> None:
+def part1(repeat: int) -> tuple[float, float, int]:
     from jerboa_lab.analysis.strides import analyze
 
     _, _, _, tel = _base()
@@ -73,6 +73,7 @@ def part1(repeat: int) -> None:
         f"part 1: one hour, {len(a.table):,} strides: {best:.2f} s wall, {best_cpu:.2f} s CPU "
         f"(best of {repeat}; target <= 2 s)"
     )
+    return best, best_cpu, len(a.table)
 
 
 def _write_files(folder: Path, n_files: int, minutes: float) -> list[Path]:
@@ -95,7 +96,9 @@ def _write_files(folder: Path, n_files: int, minutes: float) -> list[Path]:
     return paths
 
 
-def part2(n_files: int, minutes: float, repeat: int = 2, where: str | None = None) -> None:
+def part2(
+    n_files: int, minutes: float, repeat: int = 2, where: str | None = None
+) -> tuple[float, float]:
     from jerboa_lab.analysis.batch import StrideJob, run_pool
 
     folder = Path(where or tempfile.gettempdir()) / f"jerboa_bench_{n_files}x{minutes:g}min"
@@ -118,6 +121,7 @@ def part2(n_files: int, minutes: float, repeat: int = 2, where: str | None = Non
                 + (f", errors: {errs[:2]}" if errs else "")
             )
     print(f"part 2: speed-up --jobs 2 vs 1: {times[1] / times[2]:.2f}x (target >= 1.7x)")
+    return times[1], times[2]
 
 
 def _sort_work(_: int) -> float:
@@ -127,7 +131,7 @@ def _sort_work(_: int) -> float:
     return float(a[0])
 
 
-def control() -> None:
+def control() -> float:
     """The machine's own parallelism: a pure CPU-bound numpy job in 1 and 2 processes. On a
     shared machine this bounds what --jobs 2 can show."""
     from concurrent.futures import ProcessPoolExecutor
@@ -139,6 +143,39 @@ def control() -> None:
             list(ex.map(_sort_work, range(4)))
         times[n] = time.perf_counter() - t0
     print(f"control: CPU-bound numpy in 2 vs 1 processes: {times[1] / times[2]:.2f}x")
+    return times[1] / times[2]
+
+
+def run(repeats: int = 5, n_files: int = 20, minutes: float = 10.0) -> list:
+    """Entry point of bench/run.py: one-core analysis of an hour, and --jobs 2 vs --jobs 1."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from common import Result
+
+    wall, cpu, n = part1(max(1, repeats))
+    t1, t2 = part2(n_files, minutes, repeat=max(1, min(repeats, 2)))
+    ctl = control()
+    return [
+        Result(
+            name=f"analysis of one hour of telemetry ({n:,} strides), one core",
+            ours=cpu,
+            unit="CPU s",
+            target="<= 2 s",
+            passed=cpu <= 2.0,
+            note=f"best of {repeats}; wall {wall:.2f} s",
+        ),
+        Result(
+            name=f"strides --jobs 2 vs --jobs 1, {n_files} files of {minutes:g} min",
+            ours=t1 / t2,
+            unit="x speed-up",
+            reference=ctl,
+            reference_name="pure numpy job in 2 vs 1 processes on this machine now",
+            target=">= 1.7x",
+            passed=t1 / t2 >= 1.7,
+            note=f"--jobs 1 {t1:.1f} s, --jobs 2 {t2:.1f} s (best of interleaved runs)",
+        ),
+    ]
 
 
 def main() -> None:
