@@ -99,7 +99,21 @@ def main() -> int:
         "--no-write", action="store_true", help="print, don't rewrite docs/benchmarks.md"
     )
     ap.add_argument("--json", type=Path, help="also write all results as JSON here")
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        nargs="+",
+        help="write the document from earlier --json outputs (merged, later files win) instead of running",
+    )
     a = ap.parse_args()
+    if a.from_json:
+        merged: dict[str, list[Result]] = {}
+        for f in a.from_json:
+            for mod, rows in json.loads(f.read_text()).items():
+                merged[mod] = [Result(**{k: v for k, v in r.items() if k != "ratio"}) for r in rows]
+        write_doc(dict(sorted(merged.items())), {}, float("nan"))
+        print(f"wrote {DOC}")
+        return 0
     results: dict[str, list[Result]] = {}
     errors: dict[str, str] = {}
     t0 = time.perf_counter()
