@@ -55,7 +55,7 @@ def write_doc(results: dict[str, list[Result]], errors: dict[str, str], seconds:
         "reference beside each figure was measured in the same run, on the same data).",
         "",
         f"- machine: {machine()}",
-        f"- date: {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; whole run {seconds:.0f} s",
+        f"- date: {dt.datetime.now(dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; {f'whole run {seconds:.0f} s' if seconds == seconds else 'merged from several runs of this command'}",
         f"- load average (1/5/15 min) at the end of the run: {'/'.join(f'{x:.1f}' for x in os.getloadavg())}"
         " — figures are process CPU time where the benchmark says so, because wall time on a"
         " shared machine is noisy",
