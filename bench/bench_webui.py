@@ -1,18 +1,25 @@
 """Web dashboard benchmark: page update rate, frame-to-browser latency, demo CPU.
 
 Starts ``jerboa-lab demo`` (simulated robot at the profile's ~5,000 frames/s, live ingest,
-recorder, dashboard) on a free port, opens the page in headless chromium and, for
-``--seconds``, records in the browser every change of the dashboard's "newest frame: T" line
-(a MutationObserver; T is the receive time of the newest sample the page shows):
+recorder, dashboard) on a free port, opens the page in headless chromium (the launch flags of
+tests/webui/browser.py) and measures ``repeats`` consecutive windows of ``--seconds`` each. The
+dashboard writes "newest frame: T" in the same atomic batch as the charts and the robot, where T is
+the time stamp of the newest telemetry sample it drew (sample times are the frames' receive times
+on this machine). In the page, a MutationObserver notes each new T, and the first animation frame
+after it stamps the moment that frame has been rendered (a task posted from requestAnimationFrame
+runs after the frame's style, layout, paint and commit). Per window:
 
-- **page update rate**: changes per second (target >= 20 Hz);
-- **frame-to-browser latency**: browser ``Date.now()`` minus T at each change, p50/p95 (target
-  p95 <= 100 ms); both clocks are this machine's;
+- **page update rate**: rendered frames that showed a new T, per second (target >= 20 Hz);
+  updates the browser coalesced into one frame count once;
+- **frame-to-browser latency**: render time minus T, p50/p95 (target p95 <= 100 ms); both clocks
+  are this machine's; the server side (T's age when the batch was built) is reported beside it;
 - **demo CPU**: CPU seconds of the demo process and its children (the figure worker) from
   /proc over the same interval, in cores (target <= 1, the browser not counted).
 
-    python bench/bench_webui.py                 # 20 s
-    python bench/bench_webui.py --seconds 60 --json out.json
+The figures are the median over the windows (min/max in the spread).
+
+    python bench/bench_webui.py                      # 5 windows of 8 s
+    python bench/bench_webui.py --repeats 3 --seconds 20 --json out.json
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import argparse
 import json
 import os
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -51,13 +59,45 @@ OBSERVER = """
     .filter(e => e.textContent.includes('newest frame:'))
     .sort((a, b) => a.textContent.length - b.textContent.length);
   const box = hits[0].parentElement.parentElement;  // survives re-renders of the markdown
-  let last = null;
+  let seen = null, drawn = null, asked = false;
+  const chan = new MessageChannel();
+  let stamp = null;
+  chan.port1.onmessage = () => { stamp.push(Date.now() / 1000); window.__marks.push(stamp); };
+  const onFrame = () => {
+    asked = false;
+    if (seen === null || seen[0] === drawn) return;
+    drawn = seen[0];
+    // [T, page update no., server-side age ms, DOM change time, rendered time (pushed below)]
+    stamp = [seen[0], seen[1], seen[2], seen[3]];
+    chan.port2.postMessage(0);  // runs once this frame is rendered and committed
+  };
   const obs = new MutationObserver(() => {
     const m = rx.exec(box.textContent);
-    if (m && m[1] !== last) { last = m[1]; window.__marks.push([Date.now() / 1000, parseFloat(m[1]), parseInt(m[2]), parseInt(m[3])]); }
+    if (!m || (seen !== null && parseFloat(m[1]) === seen[0])) return;
+    seen = [parseFloat(m[1]), parseInt(m[2]), parseInt(m[3]), Date.now() / 1000];
+    if (!asked) { asked = true; requestAnimationFrame(onFrame); }
   });
   obs.observe(box, {subtree: true, childList: true, characterData: true});
 }
+"""
+
+
+GL_COUNTER = """
+(() => {
+  // count the browser frames in which the 3-D view rendered (any WebGL clear in that frame;
+  // a render issues several, all within one animation frame)
+  window.__gl = 0;
+  let last = null;
+  for (const C of [window.WebGL2RenderingContext, window.WebGLRenderingContext]) {
+    if (!C) continue;
+    const clear = C.prototype.clear;
+    C.prototype.clear = function (...a) {
+      const f = document.timeline.currentTime;
+      if (f !== last) { window.__gl++; last = f; }
+      return clear.apply(this, a);
+    };
+  }
+})();
 """
 
 
@@ -91,11 +131,39 @@ def percentile(v: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
 
 
-def run(repeats: int = 1, seconds: float = 20.0) -> list[Result]:
+def _window(marks: list, c0: float, c1: float, w0: float, w1: float) -> dict[str, float]:
+    """The figures of one measurement window from its marks and CPU readings."""
+    if len(marks) < 2:
+        return {
+            "rate": 0.0,
+            "p50": float("nan"),
+            "p95": float("nan"),
+            "server_p50": float("nan"),
+            "server_p95": float("nan"),
+            "pushed": 0.0,
+            "cores": (c1 - c0) / (w1 - w0),
+        }
+    lat = [1000.0 * (m[4] - m[0]) for m in marks]
+    age = [float(m[2]) for m in marks]
+    return {
+        "rate": (len(marks) - 1) / (marks[-1][4] - marks[0][4]),
+        "p50": percentile(lat, 50),
+        "p95": percentile(lat, 95),
+        "server_p50": percentile(age, 50),
+        "server_p95": percentile(age, 95),
+        "dom_p95": percentile([1000.0 * (m[3] - m[0]) for m in marks], 95),
+        "pushed": (marks[-1][1] - marks[0][1]) / (w1 - w0),
+        "cores": (c1 - c0) / (w1 - w0),
+    }
+
+
+def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
+    """Measure ``repeats`` consecutive windows of ``seconds`` on one demo + browser."""
     from playwright.sync_api import sync_playwright
 
     port = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="bench-webui-"))
+    wins: list[dict[str, float]] = []
     with open(tmp / "demo.log", "w") as log:
         proc = subprocess.Popen(
             [
@@ -108,7 +176,7 @@ def run(repeats: int = 1, seconds: float = 20.0) -> list[Result]:
                 "--record",
                 str(tmp / "bench.mcap"),
                 "--duration",
-                str(seconds + 60),
+                str(repeats * seconds + 90),
             ],
             stdout=log,
             stderr=subprocess.STDOUT,
@@ -122,24 +190,32 @@ def run(repeats: int = 1, seconds: float = 20.0) -> list[Result]:
             with sync_playwright() as pw:
                 b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
                 page = b.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+                page.add_init_script(GL_COUNTER)
                 page.goto(f"http://127.0.0.1:{port}")
                 page.get_by_text("newest frame:").first.wait_for(timeout=60_000)
                 time.sleep(3.0)  # warm-up: first analysis, figure worker start
                 page.evaluate(OBSERVER)
-                c0, w0 = tree_cpu_s(proc.pid), time.monotonic()
-                time.sleep(seconds)
-                c1, w1 = tree_cpu_s(proc.pid), time.monotonic()
-                marks = page.evaluate("() => window.__marks")
+                for _ in range(repeats):
+                    page.evaluate("() => { window.__marks = []; window.__gl = 0; }")
+                    c0, w0 = tree_cpu_s(proc.pid), time.monotonic()
+                    time.sleep(seconds)
+                    c1, w1 = tree_cpu_s(proc.pid), time.monotonic()
+                    marks, gl = page.evaluate("() => [window.__marks, window.__gl]")
+                    wins.append({**_window(marks, c0, c1, w0, w1), "scene": gl / (w1 - w0)})
                 b.close()
         finally:
             proc.terminate()
             proc.wait(timeout=30)
-    span = marks[-1][0] - marks[0][0] if len(marks) > 1 else float("nan")
-    rate = (len(marks) - 1) / span if len(marks) > 1 else 0.0
-    lat = [1000.0 * (w - t) for w, t, _, _ in marks]
-    server_age = [float(a) for *_, a in marks]
-    server_rate = (marks[-1][2] - marks[0][2]) / span if len(marks) > 1 else 0.0
-    cores = (c1 - c0) / (w1 - w0)
+    load = os.getloadavg()[0]
+
+    def med(k: str) -> float:
+        return statistics.median(w[k] for w in wins)
+
+    def rng(k: str, fmt: str = "{:.0f}") -> str:
+        v = [w[k] for w in wins]
+        return f"min {fmt.format(min(v))} / max {fmt.format(max(v))} over {len(v)} windows of {seconds:.0f} s"
+
+    rate, p95, cores = med("rate"), med("p95"), med("cores")
     return [
         Result(
             "webui page update rate",
@@ -147,18 +223,21 @@ def run(repeats: int = 1, seconds: float = 20.0) -> list[Result]:
             "Hz",
             target=">= 20",
             passed=rate >= 20,
-            note=f"{len(marks)} page updates seen in {span:.1f} s; the server pushed "
-            f"{server_rate:.1f} updates/s",
+            spread=rng("rate", "{:.1f}"),
+            note=f"rendered frames showing new data (charts and text); the 3-D view rendered "
+            f"{med('scene'):.1f} frames/s; the server pushed {med('pushed'):.1f} updates/s; "
+            f"load average {load:.1f}",
         ),
         Result(
             "webui frame-to-browser latency p95",
-            percentile(lat, 95),
+            p95,
             "ms",
             target="<= 100",
-            passed=percentile(lat, 95) <= 100,
-            spread=f"p50 {percentile(lat, 50):.0f} ms / max {max(lat):.0f} ms",
-            note=f"of which server side (sample age when pushed): p50 "
-            f"{percentile(server_age, 50):.0f} ms, p95 {percentile(server_age, 95):.0f} ms",
+            passed=p95 <= 100,
+            spread=rng("p95"),
+            note=f"p50 {med('p50'):.0f} ms; to the DOM change p95 {med('dom_p95'):.0f} ms; "
+            f"server side (sample age when the batch was built) p50 {med('server_p50'):.0f} / "
+            f"p95 {med('server_p95'):.0f} ms",
         ),
         Result(
             "webui demo CPU (robot+ingest+recorder+dashboard)",
@@ -166,6 +245,7 @@ def run(repeats: int = 1, seconds: float = 20.0) -> list[Result]:
             "cores",
             target="<= 1",
             passed=cores <= 1.0,
+            spread=rng("cores", "{:.2f}"),
             note="browser not counted",
         ),
     ]
@@ -175,13 +255,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seconds", type=float, default=8.0, help="length of one window (s)")
+    ap.add_argument("--repeats", type=int, default=5, help="number of windows")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--viewport", default="1600x1000", help="browser window WIDTHxHEIGHT")
     a = ap.parse_args()
     global VIEW
     VIEW = tuple(int(v) for v in a.viewport.split("x"))  # type: ignore[assignment]
-    results = run(seconds=a.seconds)
+    results = run(repeats=a.repeats, seconds=a.seconds)
     for r in results:
         print(f"{r.name}: {r.ours:.3g} {r.unit} (target {r.target}) {r.spread} {r.note}")
     if a.json:

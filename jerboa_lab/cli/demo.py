@@ -60,6 +60,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
     p.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+    p.add_argument(
+        "--stats-json",
+        metavar="FILE",
+        help="at exit, write the robot's sent and the ingest's received/recorded frame counts "
+        "as JSON (for soak tests)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     session = None
     src = None
     robot = None
+    sent: dict[int, int] = {}  # arbitration ID -> frames the robot sent (with --stats-json)
     try:
         src = LiveBusSource(
             channel,
@@ -109,9 +116,10 @@ def run(args: argparse.Namespace) -> int:
         ).start()
         # The robot starts armed in flight (a disarmed robot just falls over), and the app arms
         # it at once, which starts the lab heartbeat it needs to stay armed.
-        robot = SimulatedRobot(
-            profile, body, channel, seed=args.seed, armed=not args.no_arm
-        ).start()
+        robot = SimulatedRobot(profile, body, channel, seed=args.seed, armed=not args.no_arm)
+        if args.stats_json:
+            robot.add_listener(lambda fb: _count_ids(sent, fb))
+        robot.start()
         if not args.no_arm:
             session.arm_locally()
         extra = [
@@ -126,8 +134,48 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if session is not None:
             session.stop()
+        if args.stats_json and robot is not None and src is not None:
+            _stop_robot_first(robot, src, sent)
         if src is not None:
             src.stop()
+        if args.stats_json and src is not None:
+            _write_stats(Path(args.stats_json), sent, robot, src)
         if robot is not None:
             robot.stop()
     return 0
+
+
+def _count_ids(counts: dict[int, int], fb: object) -> None:
+    """Add a block of sent frames to per-ID counts (the robot's send listener)."""
+    import numpy as np
+
+    ids, n = np.unique(fb.arb_id, return_counts=True)  # type: ignore[attr-defined]
+    for a, c in zip(ids.tolist(), n.tolist(), strict=True):
+        counts[a] = counts.get(a, 0) + c
+
+
+def _stop_robot_first(robot: object, src: object, sent: dict[int, int]) -> None:
+    """Stop the producer before the recorder, and wait (<= 3 s) until every frame it sent is in."""
+    robot.stop()  # type: ignore[attr-defined]
+    end = time.monotonic() + 3.0
+    while src.stats().received < sum(sent.values()) and time.monotonic() < end:  # type: ignore[attr-defined]
+        time.sleep(0.05)
+
+
+def _write_stats(path: Path, sent: dict[int, int], robot: object, src: object) -> None:
+    """The --stats-json summary: frames sent per ID by the robot, received and recorded by us."""
+    import json
+
+    s = src.stats()  # type: ignore[attr-defined]
+    doc = {
+        "robot_sent_per_id": {str(k): v for k, v in sorted(sent.items())},
+        "robot_frames_sent": robot.stats.frames_sent,  # type: ignore[attr-defined]
+        "robot_send_errors": robot.stats.send_errors,  # type: ignore[attr-defined]
+        "received": s.received,
+        "overflow": s.overflow,
+        "recorded_frames": s.recorded_frames,
+        "recording_path": s.recording_path,
+        "recorder_error": s.recorder_error,
+        "source_error": s.source_error,
+    }
+    path.write_text(json.dumps(doc, indent=1))

@@ -1,8 +1,11 @@
 """The live dashboard: scene, time series, template panel, health, trial markers.
 
 Shared (broadcast) views only: every browser sees the same plots, drawn from telemetry and the
-analysis code, never from frames. A background thread updates the scene and the time series at
-``rate_hz`` (25 Hz by default), health twice a second and the analysis panels once a second.
+analysis code, never from frames. A background thread updates the time series at ``rate_hz``
+(25 Hz by default) when new rows exist, the 3-D scene on every ``scene_every``-th of those updates
+(every one by default; see docs/webui.md, Performance), health twice a second
+and the analysis panels every ``analysis_period_s``. Each tick's messages go out as one batch
+(``server.atomic()``), so the browser draws them in one frame.
 The per-browser controls live in :mod:`jerboa_lab.webui.gains`.
 
 The feed is anything with ``telemetry_window(seconds) -> Telemetry`` and, optionally,
@@ -84,7 +87,8 @@ class Dashboard:
         *,
         window_s: float = 5.0,
         rate_hz: float = 25.0,
-        max_points: int = 300,
+        max_points: int = 440,
+        scene_every: int = 1,
         overlay: Any = None,
         analysis_period_s: float = 2.0,
         analysis_window_s: float = 20.0,
@@ -95,6 +99,7 @@ class Dashboard:
         self.window_s = window_s
         self.period_s = 1.0 / rate_hz
         self.max_points = max_points
+        self.scene_every = max(1, int(scene_every))
         self.overlay = overlay
         self.analysis_period_s = analysis_period_s
         self.analysis_window_s = analysis_window_s
@@ -106,6 +111,7 @@ class Dashboard:
         self._thread: threading.Thread | None = None
         self._last_health = 0.0
         self._stale: bool | None = None
+        self._plotted_t: float | None = None  # newest sample time already on the charts
         self._build()
         if app.control is not None:  # markers need a token, and a live session to mark
             app.on_trusted_client(self._build_client_markers)
@@ -119,6 +125,9 @@ class Dashboard:
         srv.initial_camera.look_at = (0.0, 0.0, 0.12)
         srv.initial_camera.up = (0.0, 0.0, 1.0)
         scene.set_up_direction("+z")
+        # Shadows cost a shadow pass on every WebGL frame and a sagittal drawing needs none.
+        # (The environment map stays: without it the lit meshes render black.)
+        scene.configure_default_lights(True, cast_shadow=False)
         self._scene(scene)
         panel = gui.add_panel()
         with panel.add_tab("Live"):
@@ -154,8 +163,11 @@ class Dashboard:
         n = len(series)
         data = (np.zeros(2), *(np.zeros(2) for _ in range(n)), np.zeros(2))
         cfg = ({"label": "t (s)"}, *(s for _, s in series), STANCE_SERIES)
+        # A fixed x range (seconds before now): the client then skips its re-scaling pass, which
+        # would redraw each chart a second time per data push.
+        scales = {**STANCE_SCALE, "x": {"time": False, "range": (-self.window_s, 0.0)}}
         return gui.add_uplot(
-            data, cfg, title=title, aspect=2.4, scales=STANCE_SCALE, legend={"show": True}
+            data, cfg, title=title, aspect=2.4, scales=scales, legend={"show": True}
         )
 
     def _scene(self, scene: Any) -> None:
@@ -291,19 +303,27 @@ class Dashboard:
         newest = views.newest_unix(tel)
         stale = newest is None or now - newest > views.STALE_AFTER_S
         srv = self.app.web.viser
-        with srv.atomic():
-            if len(tel):
-                self._update_scene(tel, stale)
+        # Only new rows (or a change of staleness) are worth a message: an unchanged chart or
+        # robot costs the browser a redraw all the same.
+        redraw = len(tel) > 0 and (newest != self._plotted_t or stale != self._stale)
+        with srv.atomic():  # one batch of messages per tick, drawn in one browser frame
+            if redraw:
+                # The 3-D view is the costly part of a browser frame (a WebGL render, and with
+                # software compositing a read-back of the whole canvas): it is redrawn on every
+                # ``scene_every``-th update, the charts and text on every one.
+                if self.updates % self.scene_every == 0 or stale != self._stale:
+                    self._update_scene(tel, stale)
+                self._plotted_t = newest
                 self._update_plots(tel)
+                self.updates += 1
                 self.clock_md.content = (
                     f"newest frame: {newest:.3f} (unix s) · page update {self.updates} · "
-                    f"{1000 * (now - newest):.0f} ms old when sent"
+                    f"{1000 * (time.time() - newest):.0f} ms old when sent"
                 )
             if stale != self._stale or stale:
                 self._stale = stale
                 age = "" if newest is None else f" for {now - newest:.1f} s"
                 self.stale_md.content = f"### ⚠ STALE — no data{age}" if stale else "**live**"
-        self.updates += 1
         if now - self._last_health >= 0.5:
             self._last_health = now
             stats = self.feed.stats() if hasattr(self.feed, "stats") else None

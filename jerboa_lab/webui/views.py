@@ -92,22 +92,69 @@ def newest_unix(tel: Any) -> float | None:
     return float(tel.meta.t0_unix + tel.t[-1])
 
 
+def minmax_buckets(n: int, max_points: int) -> tuple[int, int]:
+    """(buckets, samples per bucket) of a min/max decimation of ``n`` samples to ``max_points``.
+
+    Each bucket gives two points (its min and its max, in time order) and the newest sample is
+    kept exactly, so ``2 * buckets + 1 <= max_points``; 0 buckets means no decimation needed.
+    """
+    if n <= max_points:
+        return 0, 1
+    nb = max(1, (max_points - 1) // 2)
+    step = math.ceil((n - 1) / nb)
+    return (n - 1) // step, step
+
+
+def minmax_decimate(
+    x: np.ndarray, ys: Mapping[str, np.ndarray], max_points: int
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Min/max decimation for line charts: spikes survive, unlike taking every k-th sample.
+
+    The samples before the newest are cut into equal buckets (counted back from the newest; the
+    oldest partial bucket, less than one bucket wide, is dropped). A bucket is drawn as two points
+    at its first and last time, with each series' extreme values in the order they occurred, so
+    every min and max of the window appears in the chart and is off by at most one bucket in
+    time. The newest sample is appended unchanged. NaN samples are ignored (all-NaN -> NaN).
+    """
+    n = len(x)
+    nb, step = minmax_buckets(n, max_points)
+    if nb == 0:
+        return x, dict(ys)
+    a = n - 1 - nb * step
+    rows = np.arange(nb)
+    xb = x[a : n - 1].reshape(nb, step)
+    x_out = np.empty(2 * nb + 1, x.dtype)
+    x_out[0:-1:2], x_out[1:-1:2], x_out[-1] = xb[:, 0], xb[:, -1], x[-1]
+    out: dict[str, np.ndarray] = {}
+    for k, y in ys.items():
+        yb = y[a : n - 1].reshape(nb, step)
+        nan = np.isnan(yb)
+        ilo = np.where(nan, np.inf, yb).argmin(axis=1)
+        ihi = np.where(nan, -np.inf, yb).argmax(axis=1)
+        v = np.empty(2 * nb + 1, np.float64)
+        v[0:-1:2] = yb[rows, np.minimum(ilo, ihi)]
+        v[1:-1:2] = yb[rows, np.maximum(ilo, ihi)]
+        v[-1] = y[-1]
+        out[k] = v
+    return x_out, out
+
+
 def time_series(tel: Any, window_s: float, max_points: int = 400) -> dict[str, np.ndarray]:
-    """The plotted series of the newest ``window_s``: x is seconds relative to now (<= 0)."""
+    """The plotted series of the newest ``window_s``: x is seconds relative to now (<= 0).
+
+    Min/max decimated to at most ``max_points`` (about two per pixel of chart width is plenty).
+    """
     t = tel.t
     if not len(t):
         return {}
     i0 = int(np.searchsorted(t, t[-1] - window_s))
-    idx = i0 + decimate_index(len(t) - i0, max_points)
     c = tel.columns
 
     def col(name: str) -> np.ndarray:
         a = c.get(name)
-        return np.full(idx.size, np.nan) if a is None else a[idx].astype(np.float64)
+        return np.full(len(t) - i0, np.nan) if a is None else a[i0:].astype(np.float64)
 
-    mode = col("mode")
-    return {
-        "t": t[idx] - t[-1],
+    raw = {
         "z_m": col("z_m"),
         "theta_s_rad": col("theta1_rad") + col("phi1_rad"),
         "td_angle_cmd_rad": col("td_angle_cmd_rad"),
@@ -117,8 +164,10 @@ def time_series(tel: Any, window_s: float, max_points: int = 400) -> dict[str, n
         "tau_hip_cmd_nm": col("tau_hip_cmd_nm"),
         "tau_tail_nm": col("tau_tail_nm"),
         "tau_tail_cmd_nm": col("tau_tail_cmd_nm"),
-        "stance": (mode == 1).astype(np.float64),
+        "stance": (col("mode") == 1).astype(np.float64),
     }
+    x, out = minmax_decimate(t[i0:] - t[-1], raw, max_points)
+    return {"t": x, **out}
 
 
 # ------------------------------------------------------------------------------------- health

@@ -81,3 +81,57 @@ class FakeRobotBus:
         self._emit(
             "GainAck", {"param": s["param"], "seq": seq, "status": int(status), "value": value}
         )
+
+
+class FirmwareBus:
+    """A CAN bus with the simulator's real controller firmware on the far end.
+
+    With ``hold=True`` sent frames wait in a transmit queue until :meth:`deliver`, which hands
+    them to the firmware the way CAN arbitration would: of the frames waiting at once, the lowest
+    arbitration ID goes first. The firmware's answers (GainAck, GainReport) go to the listeners.
+    ``lose`` names messages the bus drops (a frame lost on the wire).
+    """
+
+    def __init__(
+        self, profile: Profile, firmware: Any, *, hold: bool = False, lose: Iterable[str] = ()
+    ):
+        self.profile = profile
+        self.firmware = firmware
+        self.hold = hold
+        self.lose = set(lose)
+        self.sent: list[tuple[float, str, dict[str, float]]] = []
+        self.queue: list[tuple[str, dict[str, float]]] = []
+        self.listeners: list[tuple[set[str], Callable[[str, Any, Mapping[str, Any]], None]]] = []
+        self._lock = threading.Lock()
+        self.t = 0.0  # firmware time (s)
+
+    def add_listener(self, names: Iterable[str], callback: Callable[..., None]) -> None:
+        self.listeners.append((set(names), callback))
+
+    def send(self, name: str, signals: Mapping[str, float]) -> None:
+        with self._lock:
+            self.sent.append((time.monotonic(), name, dict(signals)))
+            if name not in self.lose:
+                self.queue.append((name, dict(signals)))
+        if not self.hold:
+            self.deliver()
+
+    def names(self) -> list[str]:
+        with self._lock:
+            return [n for _, n, _ in self.sent]
+
+    def count(self, name: str) -> int:
+        return self.names().count(name)
+
+    def deliver(self) -> None:
+        """Hand every waiting frame to the firmware, lowest arbitration ID first."""
+        codec = self.profile.codec
+        with self._lock:
+            waiting = sorted(self.queue, key=lambda f: codec.messages[f[0]].frame_id)
+            self.queue = []
+        for name, signals in waiting:
+            self.t += 0.001
+            for rname, rsig in self.firmware.on_frame(name, signals, self.t):
+                for names, cb in self.listeners:
+                    if rname in names:
+                        cb(rname, time.time(), rsig)

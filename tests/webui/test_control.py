@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
 
 from jerboa_lab.errors import SafetyError
@@ -12,7 +13,7 @@ from jerboa_lab.model.frames import ESTOP_MAGIC
 from jerboa_lab.model.profile import load_profile
 from jerboa_lab.webui.control import Caller, ControlPath, Outcome, tokens_equal
 
-from .fakes import FakeRobotBus
+from .fakes import FakeRobotBus, FirmwareBus
 
 TOKEN = "s3cret-token"
 
@@ -213,3 +214,123 @@ def test_events_are_logged(profile):
     kinds = [k for k, _ in events]
     assert kinds == ["gain", "refused"]
     assert events[0][1]["name"] == "k_t" and events[0][1]["outcome"] == "applied"
+
+
+def _firmware(profile):
+    from jerboa_lab.sim2d.firmware import Firmware
+
+    return Firmware(profile, "point-mass", armed=True, require_heartbeat=False)
+
+
+@pytest.mark.parametrize("wire", ["arbitration", "gainset-lost"])
+def test_estop_during_pending_gain_change(profile, wire):
+    """E-stop while a GainSet waits for its ack: nothing more is sent but EStop, the change is
+    not applied (the robot, e-stopped, refuses it, or never saw it), and the robot shows e-stopped.
+
+    "arbitration": both frames wait in the transmit queue; EStop (lower CAN ID) wins, so the
+    firmware is e-stopped when the GainSet reaches it. "gainset-lost": the GainSet never arrives.
+    """
+    import threading
+
+    from jerboa_lab.model.frames import Mode
+    from jerboa_lab.webui.gains import mode_text
+
+    codec = profile.codec
+    assert codec.messages["EStop"].frame_id < codec.messages["GainSet"].frame_id
+    fw = _firmware(profile)
+    lose = ["GainSet"] if wire == "gainset-lost" else []
+    bus = FirmwareBus(profile, fw, hold=True, lose=lose)
+    ctl = ControlPath(bus, profile, TOKEN, min_apply_interval_s=0.0).start()
+    try:
+        spec = profile.gains["k_t"]
+        before = fw.gains["k_t"]
+        wanted = spec.max if before != spec.max else spec.min
+        out: dict[str, object] = {}
+        worker = threading.Thread(target=lambda: out.update(r=ctl.set_gain(GOOD, "k_t", wanted)))
+        worker.start()
+        for _ in range(200):  # until the GainSet is on the bus (no ack: the queue is held)
+            if bus.count("GainSet"):
+                break
+            time.sleep(0.005)
+        assert bus.count("GainSet") == 1 and "r" not in out
+        ctl.estop(Caller(7, True, None))  # from a tab without the token
+        bus.deliver()
+        worker.join(timeout=2.0)
+        r = out["r"]
+        assert r.outcome in (Outcome.REJECTED, Outcome.NO_ANSWER), r
+        assert r.outcome is (Outcome.REJECTED if wire == "arbitration" else Outcome.NO_ANSWER)
+        assert fw.gains["k_t"] == before  # the robot did not take it
+        assert ctl.confirmed_gains().get("k_t", before) == before  # nor does the page say so
+        assert ctl.set_gain(GOOD, "k_t", wanted).outcome is Outcome.REFUSED
+        n_sent = len(bus.sent)
+        time.sleep(0.35)  # a few e-stop repeats
+        later = bus.names()[n_sent:]
+        assert later and set(later) == {"EStop"}
+        assert bus.count("GainSet") == 1  # no further GainSet, ever
+        assert [n for n in bus.names() if n != "EStop"] == ["GainSet"]
+        bus.deliver()
+        state = fw.periodic(1.0)
+        ((_, cs),) = [(n, s) for n, s in state if n == "ControllerState"]
+        assert fw.mode == Mode.ESTOPPED and not fw.armed
+        assert int(cs["mode"]) == Mode.ESTOPPED and int(cs["armed"]) == 0
+        shown = mode_text(int(cs["mode"]), int(cs["armed"]))
+        assert "E-STOPPED" in shown and "disarmed" in shown
+        assert ctl.estop_latched
+    finally:
+        ctl.close()
+
+
+def test_apply_flood_sends_at_most_the_rate_limits_worth(profile):
+    """100 Apply requests spread over 1 s (10 ms apart): one change per 200 ms gets through."""
+    fw = _firmware(profile)
+    bus = FirmwareBus(profile, fw)
+    now = [100.0]
+    ctl = ControlPath(bus, profile, TOKEN, min_apply_interval_s=0.2, clock=lambda: now[0])
+    spec = profile.gains["k_t"]
+    values = np.linspace(spec.min, spec.max, 100)
+    results = []
+    for i, v in enumerate(values):
+        now[0] = 100.0 + 0.01 * i
+        results.append(ctl.set_gain(GOOD, "k_t", float(v)))
+    sent = [r for r in results if r.sent]
+    limit = math.floor(1.0 / 0.2)  # requests span [0, 0.99] s: at 0, 0.2, 0.4, 0.6, 0.8
+    assert bus.count("GainSet") == len(sent) == limit
+    idx = [results.index(r) for r in sent]
+    assert idx[0] == 0 and all(20 <= b - a <= 21 for a, b in zip(idx, idx[1:], strict=False))
+    assert all(r.outcome is Outcome.APPLIED for r in sent)
+    refused = [r for r in results if not r.sent]
+    assert len(refused) == 100 - limit
+    assert all(r.outcome is Outcome.REFUSED and "fast" in r.message for r in refused)
+    assert fw.gains["k_t"] == pytest.approx(values[idx[-1]])  # the last change that got through
+    assert ctl.confirmed_gains()["k_t"] == pytest.approx(values[idx[-1]])
+
+
+def test_concurrent_apply_flood_sends_one_gainset(profile):
+    """100 tabs pressing Apply at the same instant while the robot takes its time: one GainSet."""
+    import threading
+
+    fw = _firmware(profile)
+    bus = FirmwareBus(profile, fw, hold=True)
+    ctl = ControlPath(bus, profile, TOKEN, min_apply_interval_s=0.2, clock=lambda: 100.0)
+    results: list = []
+    lock = threading.Lock()
+
+    def press(i: int) -> None:
+        r = ctl.set_gain(Caller(i, True, TOKEN), "k_t", 9.0)
+        with lock:
+            results.append(r)
+
+    threads = [threading.Thread(target=press, args=(i,)) for i in range(100)]
+    for t in threads:
+        t.start()
+    for _ in range(100):
+        if bus.count("GainSet"):
+            break
+        time.sleep(0.005)
+    bus.deliver()
+    for t in threads:
+        t.join(timeout=5.0)
+    assert len(results) == 100
+    assert bus.count("GainSet") == 1
+    assert sum(r.sent for r in results) == 1
+    assert sum(r.outcome is Outcome.REFUSED for r in results) == 99

@@ -92,6 +92,48 @@ def test_time_series_window_and_stance(profile):
     assert np.array_equal(s["stance"], (mode[i] == 1).astype(float))
 
 
+def test_minmax_decimation_keeps_spikes_extremes_and_the_newest_sample():
+    rng = np.random.default_rng(3)
+    n, m = 2500, 441
+    x = np.arange(n) / 500.0 - (n - 1) / 500.0
+    y = rng.normal(0.0, 0.01, n)
+    y[1234] = 5.0  # a one-sample spike: every-k-th-sample decimation would miss it
+    y[777] = -4.0
+    gap = np.full(n, np.nan)
+    gap[2000:2003] = [1.0, -2.0, 0.5]  # mostly unknown (NaN) with a few values
+    xd, out = views.minmax_decimate(x, {"y": y, "gap": gap}, m)
+    assert len(xd) <= m and len(out["y"]) == len(xd)
+    assert np.all(np.diff(xd) >= 0) and xd[-1] == x[-1]
+    nb, step = views.minmax_buckets(n, m)
+    assert xd[0] >= x[0] and xd[0] - x[0] < step / 500.0  # drops less than one bucket
+    assert out["y"].max() == 5.0 and out["y"].min() == -4.0
+    assert out["y"][-1] == y[-1] and out["gap"][-1] != out["gap"][-1]  # newest kept (NaN here)
+    assert np.nanmax(out["gap"]) == 1.0 and np.nanmin(out["gap"]) == -2.0
+    # each spike is drawn within one bucket of its true time
+    for i, v in ((1234, 5.0), (777, -4.0)):
+        j = int(np.flatnonzero(out["y"] == v)[0])
+        assert abs(xd[j] - x[i]) <= step / 500.0
+    # min before max when the min came first, and vice versa
+    ramp = np.linspace(0.0, 1.0, n)
+    _, r = views.minmax_decimate(x, {"r": ramp, "d": -ramp}, m)
+    assert np.all(np.diff(r["r"]) >= 0) and np.all(np.diff(r["d"]) <= 0)
+    # short windows pass through untouched
+    x2, o2 = views.minmax_decimate(x[:100], {"y": y[:100]}, m)
+    assert np.array_equal(x2, x[:100]) and np.array_equal(o2["y"], y[:100])
+
+
+def test_time_series_shades_every_stance_however_short(profile):
+    n = 2500
+    mode = np.full(n, 2)
+    mode[1500:1503] = 1  # a 6 ms stance: shorter than a bucket
+    tel = table(n, mode=mode)
+    s = views.time_series(tel, 5.0, 200)
+    hit = np.flatnonzero(s["stance"] == 1.0)
+    assert hit.size and s["stance"].sum() <= 2
+    t_stance = tel.t[1500] - tel.t[-1]
+    assert np.all(np.abs(s["t"][hit] - t_stance) <= 2 * 5.0 / 99)
+
+
 def test_health_goes_stale_and_warns_on_heat(profile):
     tel = table(500, temp_hip_left_c=70.0, battery_v=24.5, faults=0, mode=1)
     newest = tel.meta.t0_unix + tel.t[-1]
