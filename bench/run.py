@@ -30,6 +30,7 @@ DOC = HERE.parent / "docs" / "benchmarks.md"
 def _load(path: Path):
     spec = importlib.util.spec_from_file_location(path.stem, path)
     mod = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    sys.modules[path.stem] = mod  # so process pools can pickle the module's functions
     spec.loader.exec_module(mod)  # type: ignore[union-attr]
     return mod
 
