@@ -40,3 +40,37 @@ def test_unknown_file_is_one_line_error(tmp_path):
     )
     assert r.returncode != 0
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_sigterm_closes_a_recording_cleanly(tmp_path):
+    """SIGTERM takes Ctrl-C's path: the recorder finishes its file (no truncation)."""
+    import signal
+    import time
+
+    from jerboa_lab.ingest.mcapfmt import read_recording
+
+    out = tmp_path / "term.mcap"
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "jerboa_lab",
+            "record",
+            "--can",
+            "virtual:term-test",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert "Traceback" not in err
+    rec = read_recording(out)
+    assert not rec.truncated and not rec.problems

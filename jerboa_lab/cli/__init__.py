@@ -86,10 +86,23 @@ def _find_command(argv: Sequence[str]) -> str | None:
     return None
 
 
+def _terminate_like_ctrl_c() -> None:
+    """SIGTERM takes the same path as Ctrl-C, so recordings are closed and robots stopped."""
+    import signal
+    import threading
+
+    def _raise(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     cmd = _find_command(argv)
     debug = "--debug" in argv
+    _terminate_like_ctrl_c()
     try:
         parser = build_parser(cmd)
         args = parser.parse_args(argv)
