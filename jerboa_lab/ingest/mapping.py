@@ -139,7 +139,7 @@ def _parse(doc: dict[str, Any], where: str) -> SignalMapping:
     if not isinstance(defaults, dict):
         raise ConfigError(f"{where}: [defaults] must be a table")
     d_time = _time(defaults.get("time", "log_time"), where, "defaults.time")
-    d_scale = _num(defaults.get("time_scale", 1.0), where, "defaults.time_scale")
+    d_scale = _positive(defaults.get("time_scale", 1.0), where, "defaults.time_scale")
     entries = doc.get("signal")
     if not isinstance(entries, list) or not entries:
         raise ConfigError(
@@ -183,7 +183,7 @@ def _parse(doc: dict[str, Any], where: str) -> SignalMapping:
                 scale=_num(e.get("scale", 1.0), where, f"{key}.scale"),
                 offset=_num(e.get("offset", 0.0), where, f"{key}.offset"),
                 time=_time(e.get("time", d_time), where, f"{key}.time"),
-                time_scale=_num(e.get("time_scale", d_scale), where, f"{key}.time_scale"),
+                time_scale=_positive(e.get("time_scale", d_scale), where, f"{key}.time_scale"),
             )
         )
     return SignalMapping(where, tuple(out))
@@ -193,6 +193,16 @@ def _num(v: Any, where: str, key: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise ConfigError(f"{where}: {key}: must be a finite number, got {v!r}")
     return float(v)
+
+
+def _positive(v: Any, where: str, key: str) -> float:
+    """A time scale: seconds per unit of the time field, so it must be > 0."""
+    x = _num(v, where, key)
+    if x <= 0:
+        raise ConfigError(
+            f"{where}: {key}: must be > 0 (seconds per unit of the time field), got {x:g}"
+        )
+    return x
 
 
 def _time(v: Any, where: str, key: str) -> str:

@@ -119,10 +119,6 @@ def test_mapping_path_that_is_not_a_file(tmp_path, what):
     _check(str(ei.value), p, None, ("cannot read mapping file", *words))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="mapping.py accepts time_scale <= 0: every sample then lands at t = 0 or runs backwards",
-)
 @pytest.mark.parametrize("scale", ["0.0", "-1e-9"])
 def test_nonpositive_time_scale_is_refused(tmp_path, scale):
     p = _write(tmp_path, edit('time = "log_time"', f'time = "t"\ntime_scale = {scale}'))
