@@ -39,18 +39,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from common import Result  # noqa: E402
 
-CHROMIUM = "/usr/bin/chromium"
+from jerboa_lab.webui.headless_browser import CHROMIUM  # noqa: E402
+from jerboa_lab.webui.headless_browser import CHROMIUM_ARGS as ARGS  # noqa: E402
+
 VIEW = (1600, 1000)
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 OBSERVER = """
 () => {
   window.__marks = [];

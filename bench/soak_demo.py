@@ -50,17 +50,8 @@ sys.path.insert(0, str(HERE))
 from common import Result, machine  # noqa: E402
 
 ROOT = HERE.parent
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 # Flatness targets (a leak of 0.25 MB/min is 15 MB/h; the CPU of the last third within 15 % of
 # the first third's, both after the first minute of warm-up).
