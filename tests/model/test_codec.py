@@ -94,3 +94,27 @@ def test_big_endian_signals_match_cantools(testdata):
             ref = msg.decode(bytes(data[i, : lay.length]), decode_choices=False)
             for sig, v in ref.items():
                 assert ours[sig][i] == pytest.approx(v, rel=1e-12, abs=1e-12)
+
+
+def test_split_in_chunks_equals_split_whole(profile, monkeypatch):
+    """Long batches are split a chunk at a time; the result is the same as in one go."""
+    from jerboa_lab.model.codec import Codec
+
+    c = profile.codec
+    rng = np.random.default_rng(5)
+    n = 5000
+    ids = rng.choice([0x100, 0x110, 0x130, 0x7FF, 0x141], n)
+    dlc = np.where(rng.random(n) < 0.02, 3, 8)
+    dlc[ids == 0x141] = 8
+    flags = np.where(rng.random(n) < 0.01, FrameFlags.ERROR, 0)
+    fb = FrameBatch.from_arrays(np.arange(n) * 1e-4, ids, rng.integers(0, 256, (n, 8)), dlc, flags)
+    whole = c.split(fb)
+    monkeypatch.setattr(Codec, "SPLIT_CHUNK", 777)
+    chunked = c.split(fb)
+    assert whole.unknown_ids == chunked.unknown_ids and whole.wrong_dlc == chunked.wrong_dlc
+    assert (
+        whole.error_frames == chunked.error_frames and whole.remote_frames == chunked.remote_frames
+    )
+    assert whole.by_name.keys() == chunked.by_name.keys()
+    for k, (t, d) in whole.by_name.items():
+        assert np.array_equal(t, chunked.by_name[k][0]) and np.array_equal(d, chunked.by_name[k][1])
