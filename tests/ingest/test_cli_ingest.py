@@ -18,6 +18,19 @@ from jerboa_lab.model.frames import FrameBatch
 from jerboa_lab.model.profile import MOTORS, load_profile, motor_message
 
 
+def _send_when_listening(ch: str, msgs: list) -> None:
+    """A bus peer: wait until the CLI under test opens virtual channel ``ch``, then send ``msgs``."""
+    import can
+    from can.interfaces import virtual
+
+    t0 = time.monotonic()
+    while len(virtual.channels.get(ch, [])) < 1 and time.monotonic() - t0 < 10:
+        time.sleep(0.01)
+    bus = can.Bus(interface="virtual", channel=ch)
+    for m in msgs:
+        bus.send(m)
+    bus.shutdown()
+
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     code = main([str(a) for a in argv])
     out, err = capsys.readouterr()
@@ -169,8 +182,6 @@ def test_convert_telemetry_tables(capsys, profile, tmp_path):
 
 
 def test_record_from_a_virtual_bus(capsys, profile, tmp_path):
-    import can
-    from can.interfaces import virtual
 
     from jerboa_lab.ingest.mcapfmt import read_recording
 
@@ -179,16 +190,7 @@ def test_record_from_a_virtual_bus(capsys, profile, tmp_path):
     msgs = fb.to_messages()
     out = tmp_path / "rec.mcap"
 
-    def peer() -> None:
-        t0 = time.monotonic()
-        while len(virtual.channels.get(ch, [])) < 1 and time.monotonic() - t0 < 10:
-            time.sleep(0.01)
-        bus = can.Bus(interface="virtual", channel=ch)
-        for m in msgs:
-            bus.send(m)
-        bus.shutdown()
-
-    th = threading.Thread(target=peer)
+    th = threading.Thread(target=_send_when_listening, args=(ch, msgs))
     th.start()
     code, _, err = run_cli(
         capsys,
@@ -358,23 +360,12 @@ def test_kill_9_of_the_recorder_keeps_every_complete_chunk(profile, tmp_path):
 
 
 def test_calibrate_from_a_live_bus(capsys, profile, tmp_path):
-    import can
-    from can.interfaces import virtual
 
     ch = f"cal-{uuid.uuid4().hex[:8]}"
     raw = {"hip_left": 0.2, "hip_right": 0.4, "tail_a": -0.3, "tail_b": 0.6}
     msgs = robot_frames(profile, 1.0, positions=raw).to_messages()
 
-    def peer() -> None:
-        t0 = time.monotonic()
-        while len(virtual.channels.get(ch, [])) < 1 and time.monotonic() - t0 < 10:
-            time.sleep(0.01)
-        bus = can.Bus(interface="virtual", channel=ch)
-        for m in msgs:
-            bus.send(m)
-        bus.shutdown()
-
-    th = threading.Thread(target=peer)
+    th = threading.Thread(target=_send_when_listening, args=(ch, msgs))
     th.start()
     out = tmp_path / "live.toml"
     code, _, err = run_cli(
