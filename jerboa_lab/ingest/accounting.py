@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from jerboa_lab.model.convert import elapsed_from_steps
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
 
 COUNTER_SIGNAL = "counter"
@@ -53,15 +54,7 @@ def frame_bits(frames: FrameBatch) -> tuple[np.ndarray, np.ndarray]:
     return base, stuffed
 
 
-def elapsed_frames(dt_s: np.ndarray, dcounter: np.ndarray, period_s: float) -> np.ndarray:
-    """Frames elapsed per interval (1 = none lost) from counter steps and interval lengths.
-
-    The counter step fixes the count modulo 256; the interval in periods picks the turn:
-    ``n = dc + 256 * round((dt / period - dc) / 256)``.
-    """
-    dc = np.asarray(dcounter, np.int64) % COUNTER_MODULUS
-    est = np.asarray(dt_s, np.float64) / period_s
-    return dc + COUNTER_MODULUS * np.round((est - dc) / COUNTER_MODULUS).astype(np.int64)
+elapsed_frames = elapsed_from_steps  # the one counter arithmetic, shared with the telemetry
 
 
 # ------------------------------------------------------------------------------------- results

@@ -86,13 +86,22 @@ def unwrap_at(
     return out
 
 
+def elapsed_from_steps(dt_s: np.ndarray, dcounter: np.ndarray, period_s: float) -> np.ndarray:
+    """Frames elapsed per interval from uint8 counter steps and interval lengths.
+
+    The counter step fixes the count modulo 256; the interval in periods picks the turn:
+    ``n = dc + 256 * round((dt / period - dc) / 256)`` (1 = none lost, 0 = duplicate).
+    """
+    dc = np.asarray(dcounter, np.int64) % 256
+    est = np.asarray(dt_s, np.float64) / period_s
+    return dc + 256 * np.round((est - dc) / 256.0).astype(np.int64)
+
+
 def frames_elapsed(t: np.ndarray, counter: np.ndarray, period_s: float) -> np.ndarray:
-    """Frames elapsed between consecutive frames (1 = none dropped, 0 = duplicate)."""
+    """Frames elapsed between consecutive frames of one ID (see :func:`elapsed_from_steps`)."""
     if len(t) < 2:
         return np.empty(0, np.int64)
-    dc = np.diff(np.asarray(counter, np.int64)) % 256
-    est = np.diff(t) / period_s
-    return dc + 256 * np.round((est - dc) / 256.0).astype(np.int64)
+    return elapsed_from_steps(np.diff(t), np.diff(np.asarray(counter, np.int64)), period_s)
 
 
 @dataclass
