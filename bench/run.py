@@ -38,6 +38,8 @@ def _load(path: Path):
 def _fmt(v: float | None) -> str:
     if v is None:
         return "—"
+    if v != v:  # NaN: the benchmark could not measure this figure here (its note says why)
+        return "not measurable here"
     a = abs(v)
     if a >= 1e5:
         return f"{v:,.0f}"
