@@ -1,8 +1,9 @@
 """Real-time factor of the simulator's physics + emulated firmware alone, per body.
 
-Runs ``SimLoop.tick`` (sensors, quantisation, 500 Hz firmware, 2 kHz pymunk physics) on one core
-without any frame encoding or recording, and ``simulate`` (the same plus per-tick recording and
-the stride table). Target: >= 100x real time for the loop alone. The reference, measured in the
+Runs ``SimLoop.advance`` (sensors, quantisation, 500 Hz firmware, 2 kHz pymunk physics) on one
+core without any frame encoding or recording; beside it ``SimLoop.tick`` (the same, returning
+``TrueState``/``Sensors``/command objects, the live CAN loop's form) and ``simulate`` (per-tick
+recording and the stride table). Target: >= 100x real time for the loop alone. The reference, measured in the
 same run, is pymunk stepping the bare model: the same space (bodies, joints, locks, contact) at
 the same 2 kHz, with no controller, no shank force and no Python between the steps, i.e. the
 floor that pymunk itself sets. Real-time factors are simulated seconds per second of this
@@ -32,15 +33,17 @@ BODIES = ("vertical", "point-mass", "planar")
 TARGET_RTF = 100.0
 
 
-def loop_rtf(body: str, seconds: float, profile=None) -> float:
-    """Simulated seconds per CPU second of ``SimLoop.tick`` (after a 0.2 s warm-up)."""
+def loop_rtf(body: str, seconds: float, profile=None, *, objects: bool = False) -> float:
+    """Simulated seconds per CPU second of ``SimLoop.advance`` (``tick`` with ``objects``), after
+    a 0.2 s warm-up."""
     loop = SimLoop(profile, body)
+    step = loop.tick if objects else loop.advance
     for _ in range(100):
-        loop.tick()
+        step()
     n = int(seconds * loop.params.control_hz)
     c0 = time.process_time()
     for _ in range(n):
-        loop.tick()
+        step()
     return seconds / (time.process_time() - c0)
 
 
@@ -76,7 +79,7 @@ def run(repeats: int = 5, seconds: float = 4.0) -> list[Result]:
                 target=f">= {TARGET_RTF:.0f}",
                 passed=med >= TARGET_RTF,
                 spread=f"min {min(ours):.0f} / max {max(ours):.0f} over {repeats} runs",
-                note="SimLoop.tick: sensors, quantisation, firmware, 4 physics steps with the "
+                note="SimLoop.advance: sensors, quantisation, firmware, 4 physics steps with the "
                 "shank force; the reference steps the same space with nothing in between",
             )
         )
@@ -89,25 +92,26 @@ def main() -> None:
     args = ap.parse_args()
     profile = load_profile()
     print(
-        f"{'body':12s} {'loop RTF (cpu/wall)':>22s} {'simulate RTF (cpu/wall)':>26s}"
-        f" {'bare pymunk RTF':>16s} {'strides':>8s}"
+        f"{'body':12s} {'advance RTF (cpu/wall)':>23s} {'tick RTF (cpu)':>15s}"
+        f" {'simulate RTF (cpu/wall)':>24s} {'bare pymunk RTF':>16s} {'strides':>8s}"
     )
     for body in BODIES:
         loop = SimLoop(profile, body)
         n = int(args.seconds * loop.params.control_hz)
         c0, w0 = time.process_time(), time.perf_counter()
         for _ in range(n):
-            loop.tick()
+            loop.advance()
         loop_cpu = args.seconds / (time.process_time() - c0)
         loop_wall = args.seconds / (time.perf_counter() - w0)
+        tick_cpu = loop_rtf(body, args.seconds, profile, objects=True)
         c0, w0 = time.process_time(), time.perf_counter()
         run_ = simulate(profile, body, duration_s=args.seconds)
         sim_cpu = args.seconds / (time.process_time() - c0)
         sim_wall = args.seconds / (time.perf_counter() - w0)
         bare = bare_pymunk_rtf(body, args.seconds, profile)
         print(
-            f"{body:12s} {loop_cpu:10.1f}x /{loop_wall:7.1f}x {sim_cpu:13.1f}x /{sim_wall:7.1f}x"
-            f" {bare:15.0f}x {run_.n_strides:8d}"
+            f"{body:12s} {loop_cpu:11.1f}x /{loop_wall:7.1f}x {tick_cpu:14.1f}x"
+            f" {sim_cpu:12.1f}x /{sim_wall:7.1f}x {bare:15.0f}x {run_.n_strides:8d}"
         )
 
 

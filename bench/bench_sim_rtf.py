@@ -4,7 +4,7 @@ The whole command runs in-process (``jerboa_lab.cli.main``, after one warm-up ru
 start-up and imports are left out and reported once, separately, from a fresh process); the
 real-time factor is simulated seconds / CPU seconds of the process (one core's work: the machine
 is shared, so wall time is reported beside it). Beside it, measured in
-the same run: the reference, physics + controller alone (``SimLoop.tick``: pymunk stepping of the
+the same run: the reference, physics + controller alone (``SimLoop.advance``: pymunk stepping of the
 bare model plus the emulated 500 Hz firmware, nothing recorded), median of the same repeats; a
 breakdown of the command's CPU (``headless.simulate`` with its per-tick recording and stride
 table, frame generation, and the rest: MCAP and truth writing); our array frame generation beside
@@ -60,7 +60,7 @@ def _loop_cpu_s(prof, body: str, duration_s: float) -> float:
     n = int(round(duration_s * loop.params.control_hz))
     c = time.process_time()
     for _ in range(n):
-        loop.tick()
+        loop.advance()
     return time.process_time() - c
 
 

@@ -4,7 +4,7 @@ For each rate and body, two figures from the same run:
 
 - ``sim -o run.mcap``: the command's own pipeline (``jerboa_lab.cli.sim.simulate_to_file`` with
   the CLI's default bus options, ``--keep-going``), physics + firmware + frames + MCAP + truth;
-- the reference: physics + controller alone (``SimLoop.tick``, 500 Hz control), the bare model.
+- the reference: physics + controller alone (``SimLoop.advance``, 500 Hz control), the bare model.
 
 Real-time factor = simulated seconds / CPU seconds of this process (one core's work; the machine
 is shared, so wall-clock figures are reported beside them in the notes). Median of ``repeats``.
@@ -52,7 +52,7 @@ def _loop_seconds(profile, body: str, hz: float, duration_s: float) -> tuple[flo
 
     def go() -> None:
         for _ in range(n):
-            loop.tick()
+            loop.advance()
 
     return _cpu_wall(go)
 

@@ -365,6 +365,7 @@ def simulate_to_file(
         duration_s=duration_s,
         gains=gains,
         seed=seed,
+        noise=options.noise,  # the firmware reads the same noisy samples the frames carry
         stop_on_fall=stop_on_fall,
         progress=progress,
         label=out.name,

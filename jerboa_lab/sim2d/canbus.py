@@ -173,6 +173,9 @@ class TickBlock:
     pump_accel_mps2: np.ndarray
     target_speed_mps: np.ndarray
     faults: np.ndarray
+    noise_applied: bool = False
+    """The sensor values already carry the sensor noise (the firmware read the same samples):
+    the generator then adds none of its own."""
 
     def __len__(self) -> int:
         return len(self.t)
@@ -199,17 +202,21 @@ class TickBlock:
             pump_accel_mps2=np.asarray(fw.get("pump_accel_mps2", zeros), np.float64),
             target_speed_mps=np.asarray(fw.get("target_speed_mps", zeros), np.float64),
             faults=np.asarray(fw.get("faults", np.zeros(n, np.int64))).astype(np.int64),
+            noise_applied=bool(getattr(run, "extra", {}).get("sensor_noise_applied", False)),
         )
 
     @classmethod
-    def from_rows(cls, rows: Sequence[Mapping[str, Any]]) -> TickBlock:
+    def from_rows(
+        cls, rows: Sequence[Mapping[str, Any]], *, noise_applied: bool = False
+    ) -> TickBlock:
         """From per-tick dicts with this class's field names (the live loop collects these)."""
-        out: dict[str, np.ndarray] = {}
+        out: dict[str, Any] = {}
         for f in fields(cls):
-            out[f.name] = np.asarray([r[f.name] for r in rows])
+            if f.name != "noise_applied":
+                out[f.name] = np.asarray([r[f.name] for r in rows])
         for k in ("motor_pos_rad", "motor_vel_radps", "motor_current_a", "command_nm"):
             out[k] = np.asarray(out[k], np.float64).reshape(len(rows), 4)
-        return cls(**out)
+        return cls(**out, noise_applied=noise_applied)
 
 
 @dataclass(frozen=True)
@@ -487,7 +494,7 @@ class FrameGenerator:
             return FrameBatch.empty()
         k = self._tick + np.arange(n)
         self._tick += n
-        nz = self.options.noise
+        nz = SensorNoise.none() if block.noise_applied else self.options.noise
         g_in = dict(self.profile.default_gains())
         g_in.update(gains or {})
         extra = {

@@ -4,9 +4,10 @@ Runs at 500 Hz from the robot's own sensing only (boom and motor encoders, motor
 is detected the way firmware can, from the leg length implied by the boom height and the leg angle
 (the leg's extension is not sensed), never from the physics engine. Controllers (Table II):
 
-- stance, tail: energy pump g_v = k_t x2 / (|x| + eps), x = (chi, chidot/omega), applied as
-  tau_t = -rho_t m_b g_v / cos(xi), xi = theta1 - phi2 (a tail torque pushes the hip along the leg by
-  (tau_t / (rho_t m_b)) cos(xi));
+- stance, tail: energy pump g_v = k_t x2 / (|x| + eps), x = (chi, chidot/omega), applied feed-forward
+  as tau_t = -rho_t m_b g_v (a tail torque pushes the hip along the leg by
+  (tau_t / (rho_t m_b)) cos(xi), xi = theta1 - phi2), scaled for the body's own pitch reaction
+  where pitch is free;
 - stance, hip: Raibert pitch correction tau_h = -g_p(a1, a1dot) = k_g k a1 + k_g a1dot;
 - flight, hip: Raibert stepping, a PD servo of the absolute leg angle theta1 + phi1 to
   beta = xdot T_s / (2 rho_l) + k_p (xdot - xdot*) (+ the one-shot leap angle);
@@ -42,8 +43,14 @@ would swing the uncontrolled tail round its joint)."""
 LEG_KP_NM_PER_RAD = 3.0
 """Flight hip servo stiffness (the leg and hip rotors are light: about 4e-4 kg m^2)."""
 LEG_KD_NMS_PER_RAD = 0.06
+SWING_RAMP_S = 0.02
+"""The flight hip servo's torque ramps up over this time after liftoff: the firmware declares
+liftoff when the estimated leg force reaches zero, while the toe may still rest on the ground
+with a newton or so; swinging it forward at full torque then drags it (a slip)."""
 MIN_COS_XI = 0.35
 """The pump's 1/cos(xi) geometric correction is limited to 1/0.35."""
+FLIGHT_FIT_MIN = 8
+"""Flight ticks before the stepping controller uses the fitted flight speed."""
 BATTERY_V = 22.2
 
 ESTIMATE_FIELDS = ("x", "z", "xdot", "zdot", "phi1", "phi1dot", "theta1", "theta1dot", "phi2",
@@ -101,6 +108,10 @@ class Firmware:
             if not math.isfinite(float(value)):
                 raise ConfigError(f"gain {name} must be finite, got {value}")
             self.gains[name] = spec.clamp(value)[0]
+        self.pump_xi_correction = False
+        """Divide the pump torque by cos(xi) too (see :meth:`_pump_torque`; not the paper's)."""
+        self.gains_version = 0
+        """Counts the changes of :attr:`gains` made through the firmware (GainSet, leap spent)."""
         self.pitch_control = self.body not in (Body.VERTICAL, Body.POINT_MASS)
         """Raibert pitch correction in stance; off on bodies whose pitch is locked (see docs)."""
         self.armed = bool(armed)
@@ -112,9 +123,7 @@ class Firmware:
             "pump_accel_mps2": 0.0,
             "target_speed_mps": self.gains["xdot_star"],
         }
-        self.command = np.zeros(4)
-        """Last per-motor torque command (motor frames); zeroed at once by EStop or disarm."""
-        self._cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # the same, as floats
+        self._cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # the command, as floats
 
         r = profile.robot
         (m11, _), (_, m22) = r.m2
@@ -147,6 +156,11 @@ class Firmware:
                 self._cycle[name] = ms / 1000.0
         self._report_idx = 0
         self._est: tuple[float, ...] = (math.nan,) * len(ESTIMATE_FIELDS)
+        self._x_raw = 0.0  # x from the boom encoders this tick, before the tracker
+        self._fl = [0.0, 0.0, 0.0, 0.0]  # flight fit: n, x0, sums of x and k x
+        self._com_tail = r.tail_mass_kg * r.tail_length_m / r.total_mass_kg
+        self.flight_speed_mps = math.nan
+        """Forward CoM speed fitted over the flight so far (the stepping controller's input)."""
         b = profile.boom
         self._boom = (b.radius_m, b.pivot_height_m, b.yaw_zero_rad, b.elevation_zero_rad,
                       b.pitch_zero_rad)  # fmt: skip
@@ -161,7 +175,7 @@ class Firmware:
             if int(round(float(signals.get("magic", -1)))) == ESTOP_MAGIC:
                 self.armed = False
                 self.mode = Mode.ESTOPPED
-                self.command, self._cmd = np.zeros(4), (0.0, 0.0, 0.0, 0.0)
+                self._cmd = (0.0, 0.0, 0.0, 0.0)
             return []
         if name == "Arm":
             if float(signals.get("arm", 0)) >= 0.5:
@@ -172,7 +186,7 @@ class Firmware:
                 self._t_phase = -math.inf
             else:
                 self.armed = False
-                self.command, self._cmd = np.zeros(4), (0.0, 0.0, 0.0, 0.0)
+                self._cmd = (0.0, 0.0, 0.0, 0.0)
                 if self.mode != Mode.ESTOPPED:
                     self.mode = Mode.IDLE
             return []
@@ -197,6 +211,7 @@ class Firmware:
             return [("GainAck", _ack(param, seq, AckStatus.REJECTED_NOT_FINITE, current))]
         new, clamped = spec.clamp(value)
         self.gains[spec.name] = new
+        self.gains_version += 1
         if spec.name == "xdot_star":
             self.targets["target_speed_mps"] = new
         status = AckStatus.CLAMPED if clamped else AckStatus.APPLIED
@@ -206,6 +221,11 @@ class Firmware:
         ]
 
     # ------------------------------------------------------------------------------ control
+
+    @property
+    def command(self) -> np.ndarray:
+        """Last per-motor torque command (motor frames, N*m); zeroed at once by EStop or disarm."""
+        return np.array(self._cmd)
 
     @property
     def estimate(self) -> dict[str, float]:
@@ -225,6 +245,7 @@ class Firmware:
         elev = elev_m - elev0
         z = h + r * math.sin(elev)
         x = r * math.cos(elev) * (yaw_m - yaw0)
+        self._x_raw = x
         phi1 = pitch_m - pitch0
         (d0, d1, d2, d3), (z0, z1, z2, z3) = self._dirs, self._zeros
         theta1 = 0.5 * (d0 * (pos[0] - z0) + d1 * (pos[1] - z1))
@@ -283,7 +304,22 @@ class Firmware:
         motor_pos_rad: Sequence[float],
         motor_vel_radps: Sequence[float],
     ) -> np.ndarray:
-        """:meth:`control` from the readings as plain floats (the hot loop's form)."""
+        """:meth:`control` from the readings as plain floats."""
+        self._control(
+            t, boom_yaw_rad, boom_elevation_rad, body_pitch_rad, motor_pos_rad, motor_vel_radps
+        )
+        return np.array(self._cmd)
+
+    def _control(
+        self,
+        t: float,
+        boom_yaw_rad: float,
+        boom_elevation_rad: float,
+        body_pitch_rad: float,
+        motor_pos_rad: Sequence[float],
+        motor_vel_radps: Sequence[float],
+    ) -> None:
+        """:meth:`control_values` leaving the command in ``_cmd`` only (the hot loop's form)."""
         e = self._estimate(
             boom_yaw_rad, boom_elevation_rad, body_pitch_rad, motor_pos_rad, motor_vel_radps
         )
@@ -298,14 +334,14 @@ class Firmware:
         tg = self.targets
         if not self.armed:
             self._cmd = (0.0, 0.0, 0.0, 0.0)
-            self.command = np.zeros(4)
             tg["pump_accel_mps2"] = 0.0
-            return self.command
+            return
 
         xdot, phi1, phi1d, theta1, phi2, phi2d, ts, tsd, chi, chidot = (
             e[2], e[4], e[5], e[6], e[8], e[9], e[10], e[11], e[12], e[13]
         )  # fmt: skip
-        self._switch_phase(t, chi, chidot)
+        if t - self._t_phase >= MIN_PHASE_S:  # debounced: no phase change sooner
+            self._switch_phase(t, chi, chidot)
         g = self.gains
         k_g, k = g["k_g"], g["k"]
         (m11, m12), (m21, m22) = self._m2
@@ -320,8 +356,11 @@ class Firmware:
             tau_h = k_g * (k * a1 + a1d) if self.pitch_control else 0.0
             tg["pump_accel_mps2"] = gv
         else:
-            beta = self._td_angle(xdot)
+            beta = self._td_angle(self._flight_speed(phi1, phi1 + phi2, xdot))
             tau_h = LEG_KP_NM_PER_RAD * (beta - ts) - LEG_KD_NMS_PER_RAD * tsd
+            since = t - self._t_phase
+            if since < SWING_RAMP_S:  # the toe may still touch the ground: swing it gently
+                tau_h *= since / SWING_RAMP_S
             tau_t = -k_g * (k * (m21 * phi1 + m22 * phi2) + m21 * phi1d + m22 * phi2d)
             tg["td_angle_rad"] = beta
             tg["pump_accel_mps2"] = 0.0
@@ -329,33 +368,76 @@ class Firmware:
         d0, d1, d2, d3 = self._dirs
         h, tt = 0.5 * tau_h, 0.5 * tau_t
         c0, c1, c2, c3 = d0 * h, d1 * h, d2 * tt, d3 * tt
-        self._cmd = cmd = (
+        self._cmd = (
             lim if c0 > lim else -lim if c0 < -lim else c0,
             lim if c1 > lim else -lim if c1 < -lim else c1,
             lim if c2 > lim else -lim if c2 < -lim else c2,
             lim if c3 > lim else -lim if c3 < -lim else c3,
         )
-        self.command = np.array(cmd)
-        return self.command
 
     def _pump_torque(self, gv: float, theta1: float, phi2: float) -> float:
         """Tail torque that gives the leg the pump's acceleration ``gv`` on chi.
 
-        The tail torque pushes the hip along the leg by tau cos(xi)/(rho_t m_b), xi = theta1 - phi2
-        (domain.md). On a body free to pitch, its reaction turns the body the other way, and the
-        body's CoM (ahead of the hip, balancing the tail) swings about the hip: that adds
-        tau lambda cos(theta1)/(rho_t m_b), lambda = m_b d rho_t / i_b = i_t / i_b for the balanced
-        robot (m_b d = m_t rho_t), from the profile's M2. Hence
-        tau = -rho_t m_b gv / (cos(xi) + lambda cos(theta1)), each cosine limited to MIN_COS_XI.
+        The paper's pump is feed-forward: tau = -rho_t m_b gv (Table II, modulo scaling), so the
+        force on the leg spring depends on the commanded torque only, not on how far the tail
+        has swung; that is why its hop height hardly changes with the tail's mass (the lighter
+        tail swings further). The tail torque pushes the hip along the leg by
+        tau cos(xi)/(rho_t m_b), xi = theta1 - phi2 (domain.md), about tau/(rho_t m_b) while the
+        tail is near the leg's normal. On a body free to pitch, the reaction turns the body the
+        other way, and the body's CoM (ahead of the hip, balancing the tail) swings about the
+        hip: that adds tau lambda cos(theta1)/(rho_t m_b), lambda = m_b d rho_t / i_b = i_t / i_b
+        for the balanced robot (m_b d = m_t rho_t), from the profile's M2: a property of the
+        body and the leg angle, not of the tail's swing. Hence
+        tau = -rho_t m_b gv / (1 + lambda cos(theta1)) (lambda = 0 where pitch is locked).
+
+        ``pump_xi_correction`` (off by default) divides by cos(xi) + lambda cos(theta1) instead
+        (each cosine limited to MIN_COS_XI): the push along the leg stays at the commanded value
+        however far the tail swings, so a lighter tail, which swings further, gets more torque
+        and hops higher (docs/sim2d.md, 'Tail mass').
         """
-        cxi = math.cos(theta1 - phi2)
-        if cxi < MIN_COS_XI:
-            cxi = MIN_COS_XI
+        den = 1.0
+        if self.pump_xi_correction:
+            den = math.cos(theta1 - phi2)
+            if den < MIN_COS_XI:
+                den = MIN_COS_XI
         lam = self._pump_lambda
         if lam:
             c1 = math.cos(theta1)
-            cxi += lam * (c1 if c1 > MIN_COS_XI else MIN_COS_XI)
-        return -self._rho_t * self._m_b * gv / cxi
+            den += lam * (c1 if c1 > MIN_COS_XI else MIN_COS_XI)
+        return -self._rho_t * self._m_b * gv / den
+
+    def _flight_speed(self, phi1: float, phi: float, xdot_tracker: float) -> float:
+        """Forward speed for the stepping controller: the robot's CoM speed, fitted over the flight.
+
+        In flight nothing pushes the robot along the boom, so its CoM moves at constant speed
+        while the hip does not: the shape controller's return swing of the tail decelerates the
+        hip by about 0.3 m/s^2. The firmware knows where the tail is (its encoders, phi =
+        phi1 + phi2), so x_com = x - (m_t rho_t / m) cos(phi) (the tail's share of the CoM
+        offset), plus (m_t rho_t / m) cos(phi1) where the body pitches: its own CoM, by design
+        balancing the tail (m_c d = m_t rho_t), turns about the hip too. A least-squares line
+        through the flight's x_com
+        readings averages the boom encoder's quantisation (0.46 mm a count on the 1.2 m boom,
+        about one count a tick at 0.2 m/s; the 500 Hz tracker's rate is off by up to 0.08 m/s)
+        down to a few mm/s. The tracker's rate serves for the first FLIGHT_FIT_MIN ticks.
+        """
+        f = self._fl
+        k = f[0]
+        x = self._x_raw - self._com_tail * math.cos(phi)
+        if self.pitch_control:  # the body's CoM, balancing the tail, turns about the hip too
+            x += self._com_tail * math.cos(phi1)
+        if k == 0.0:
+            f[1] = x
+        x -= f[1]
+        f[2] += x
+        f[3] += k * x
+        f[0] = n = k + 1.0
+        if n < FLIGHT_FIT_MIN:
+            return xdot_tracker
+        s1 = 0.5 * n * k  # sums of k and k^2 over k = 0 .. n-1
+        s2 = s1 * (2.0 * k + 1.0) / 3.0
+        v = (n * f[3] - s1 * f[2]) / ((n * s2 - s1 * s1) * self.dt)
+        self.flight_speed_mps = v
+        return v
 
     def _td_angle(self, xdot: float) -> float:
         """Raibert stepping: beta = xdot T_s / (2 rho_l) + k_p (xdot - xdot*), plus any leap."""
@@ -375,6 +457,7 @@ class Firmware:
             self.stride += 1
             if self.gains["leap"] != 0.0:  # the leap was this touchdown: one shot, now spent
                 self.gains["leap"] = 0.0
+                self.gains_version += 1
                 self._outbox.append(
                     ("GainReport", {"param": float(self.profile.gains["leap"].id), "value": 0.0})
                 )
@@ -388,6 +471,8 @@ class Firmware:
         ):
             self.mode = _FLIGHT
             self._t_phase = t
+            self._fl[0] = 0.0  # a new flight: a new speed fit
+            self._fl[2] = self._fl[3] = 0.0
 
     # ------------------------------------------------------------------------------ own frames
 

@@ -20,6 +20,7 @@ import numpy as np
 from jerboa_lab.errors import ConfigError
 from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import GAIN_NAMES, Profile, load_profile
+from jerboa_lab.sim2d.canbus import SensorNoise
 from jerboa_lab.sim2d.firmware import Firmware
 from jerboa_lab.sim2d.model import SENSOR_FIELDS, TRUE_FIELDS, HopperSim, Sensors, TrueState
 from jerboa_lab.sim2d.params import SimParams
@@ -58,6 +59,19 @@ def quantise(s: Sensors, quanta: Mapping[str, float]) -> Sensors:
     )
 
 
+def _noise_sigmas(noise: SensorNoise | None) -> tuple[float, ...]:
+    """Per-sample std of a tick's 15 noise samples, or () if the noise is all zero."""
+    if noise is None:
+        return ()
+    sig = (
+        (noise.boom_yaw_rad, noise.boom_elevation_rad, noise.body_pitch_rad)
+        + (noise.motor_pos_rad,) * 4
+        + (noise.motor_vel_radps,) * 4
+        + (noise.motor_current_a,) * 4
+    )
+    return tuple(float(v) for v in sig) if any(v > 0 for v in sig) else ()
+
+
 class SimLoop:
     """Physics + firmware, one 500 Hz control tick per :meth:`tick`.
 
@@ -78,6 +92,7 @@ class SimLoop:
         armed: bool = True,
         require_heartbeat: bool = False,
         quantise: bool = True,
+        noise: SensorNoise | None = None,
         **param_overrides: Any,
     ):
         self.profile = load_profile(profile)
@@ -106,7 +121,14 @@ class SimLoop:
             self._q = quanta + tuple(1.0 / v for v in quanta)
         self._tick0 = int(round(self.sim.t * self.params.control_hz))
         self.ticks = 0
+        self._n_sub = max(1, int(round(self.dt * self.params.physics_hz)))
         self._last: tuple = ()  # the true state of the last tick, in TRUE_FIELDS order
+        self._sens: tuple = ()  # its unquantised sensor values (see last_sensors)
+        self.noise = noise if noise is not None and _noise_sigmas(noise) else None
+        """Sensor noise the firmware and the bus both see (None: noise-free sensors)."""
+        self._nz_sigma = _noise_sigmas(noise) if self.noise is not None else ()
+        self._nz_rng = np.random.default_rng([seed, 0x4E5A])  # its own stream: noise
+        self._nz_rows: list[list[float]] = []
 
     @property
     def t(self) -> float:
@@ -127,33 +149,79 @@ class SimLoop:
         """The firmware's own frames due now (ControllerState, ControllerTargets, Health, ...)."""
         return self.firmware.periodic(self.t)
 
-    def tick(self) -> tuple[TrueState, Sensors, np.ndarray]:
-        """Run one control tick; returns (true state at t, sensors at t, command applied after t)."""
+    def advance(self) -> None:
+        """Run one control tick without building the objects :meth:`tick` returns.
+
+        The headless hot loop: afterwards :attr:`last_state` holds the true state at the tick's
+        start (TRUE_FIELDS order), :attr:`last_sensors` the unquantised sensor values (yaw,
+        elevation, pitch, motor positions, velocities, currents) and ``firmware._cmd`` the
+        command applied (floats).
+        """
         t = (self._tick0 + self.ticks) * self.dt
         sim = self.sim
         v = sim._read()
-        state = TrueState(*v)
-        yaw, elev, pitch, pos, vel, cur = sim.sensor_values(
+        yaw, elev, pitch, pos, vel, _ = sim.sensor_values(
             v[1], v[2], v[5], v[7], v[8], v[11], v[12]
         )
+        fw = self.firmware
+        if self.noise is not None:  # one sample per sensor, read by the firmware and sent
+            nz = self._noise_row()
+            yaw, elev, pitch = yaw + nz[0], elev + nz[1], pitch + nz[2]
+            pos = (pos[0] + nz[3], pos[1] + nz[4], pos[2] + nz[5], pos[3] + nz[6])
+            vel = (vel[0] + nz[7], vel[1] + nz[8], vel[2] + nz[9], vel[3] + nz[10])
         q = self._q
         if q is not None:  # what the firmware reads off its encoders: the bus resolution
             qy, qe, qp, qm, qv, iy, ie, ip, im, iv = q
-            cmd = self.firmware.control_values(
+            p0, p1, p2, p3 = pos
+            v0, v1, v2, v3 = vel
+            fw._control(
                 t,
                 round(yaw * iy) * qy,
                 round(elev * ie) * qe,
                 round(pitch * ip) * qp,
-                [round(a * im) * qm for a in pos],
-                [round(a * iv) * qv for a in vel],
-            )
+                (round(p0 * im) * qm, round(p1 * im) * qm, round(p2 * im) * qm,
+                 round(p3 * im) * qm),
+                (round(v0 * iv) * qv, round(v1 * iv) * qv, round(v2 * iv) * qv,
+                 round(v3 * iv) * qv),
+            )  # fmt: skip
         else:
-            cmd = self.firmware.control_values(t, yaw, elev, pitch, pos, vel)
-        sim.step(self.dt, self.firmware._cmd)
+            fw._control(t, yaw, elev, pitch, pos, vel)
+        sim._advance(self._n_sub, fw._cmd)
         self.ticks += 1
         self._last = v
-        # the current array is the simulator's own, replaced (never changed in place) on a new torque
-        return state, Sensors(yaw, elev, pitch, np.array(pos), np.array(vel), sim._current), cmd
+        # the currents are those of the torque now applied (the motor drivers' current loops)
+        cur = sim._current_t
+        if self.noise is not None:
+            cur = (cur[0] + nz[11], cur[1] + nz[12], cur[2] + nz[13], cur[3] + nz[14])
+        self._sens = (yaw, elev, pitch, pos, vel, cur)
+
+    def _noise_row(self) -> list[float]:
+        """This tick's 15 noise samples (yaw, elevation, pitch, 4 positions, 4 velocities,
+        4 currents), drawn 1000 ticks at a time (one numpy call per tick would cost more than
+        the firmware)."""
+        if not self._nz_rows:
+            block = self._nz_rng.standard_normal((1000, 15)) * np.asarray(self._nz_sigma)
+            self._nz_rows = block.tolist()[::-1]
+        return self._nz_rows.pop()
+
+    @property
+    def last_state(self) -> tuple:
+        """True state at the start of the last tick, in TRUE_FIELDS order."""
+        return self._last
+
+    @property
+    def last_sensors(self) -> tuple:
+        """Unquantised sensor values of the last tick (yaw, elevation, pitch, motor pos, vel,
+        current), the motor values as 4-tuples in MOTORS order; with :attr:`noise`, the noisy
+        values the firmware read (before quantisation)."""
+        return self._sens
+
+    def tick(self) -> tuple[TrueState, Sensors, np.ndarray]:
+        """Run one control tick; returns (true state at t, sensors at t, command applied after t)."""
+        self.advance()
+        y, e, p, pos, vel, cur = self._sens
+        sensors = Sensors(y, e, p, np.array(pos), np.array(vel), np.array(cur))
+        return TrueState(*self._last), sensors, np.array(self.firmware._cmd)
 
 
 # ---------------------------------------------------------------------------------- whole runs
@@ -218,6 +286,7 @@ def simulate(
     max_duration_s: float = 120.0,
     progress: bool = False,
     label: str = "",
+    noise: SensorNoise | None = None,
     **param_overrides: Any,
 ) -> SimRun:
     """Run the robot headless for ``duration_s`` or until ``n_strides`` complete strides.
@@ -226,6 +295,10 @@ def simulate(
     ``leap_rad``) go to the firmware as GainSet frames, so they are clamped and acked as on the
     bus. Without ``initial`` the robot starts at rest 40 mm above touchdown (jittered by ``seed``),
     moving at ``xdot_star`` unless x is locked. Stops at a fall when ``stop_on_fall``.
+    ``noise`` (a :class:`~jerboa_lab.sim2d.canbus.SensorNoise`) is added to the sensors the
+    firmware reads; ``run.sensors`` then holds those noisy values and
+    ``run.extra["sensor_noise_applied"]`` is True, so the frames made from the run
+    (``TickBlock.from_simrun``) carry the same samples instead of adding noise again.
     """
     if duration_s is None and n_strides is None:
         raise ConfigError("give duration_s or n_strides")
@@ -238,7 +311,9 @@ def simulate(
         if "x" not in params.locks:
             start.xdot = float(prof.gains["xdot_star"].clamp(g0["xdot_star"])[0])
         initial = start
-    loop = SimLoop(prof, bod, gains=gains, seed=seed, initial=initial, **param_overrides)
+    loop = SimLoop(
+        prof, bod, gains=gains, seed=seed, initial=initial, noise=noise, **param_overrides
+    )
     gains0 = dict(loop.firmware.gains)
     sched = _schedule(gain_schedule, leap_at, leap_rad, prof)
     limit = duration_s if duration_s is not None else max_duration_s
@@ -246,11 +321,14 @@ def simulate(
     fw = loop.firmware
     truth_rows: list[tuple] = []
     sens_rows: list[tuple] = []
-    cmds: list[np.ndarray] = []
+    cmds: list[tuple[float, ...]] = []
     fw_rows: list[tuple] = []
     gain_rows: list[tuple] = []
     ts: list[float] = []
     seq = 0
+    tg = fw.targets
+    gains_version = fw.gains_version
+    gains_now = tuple(fw.gains[g] for g in GAIN_NAMES)
     n_td = n_seen = 0
     fell_at = None
     bar = None
@@ -264,32 +342,19 @@ def simulate(
             _, pid, value = sched.pop(0)
             loop.on_frame("GainSet", {"param": pid, "seq": seq % 256, "value": value}, t)
             seq += 1
-        state, sens, cmd = loop.tick()
+        loop.advance()
         ts.append(t)
         truth_rows.append(loop._last)
-        sens_rows.append(
-            (
-                sens.boom_yaw_rad,
-                sens.boom_elevation_rad,
-                sens.body_pitch_rad,
-                sens.motor_pos_rad,
-                sens.motor_vel_radps,
-                sens.motor_current_a,
-            )
-        )
-        cmds.append(cmd)
-        tg = fw.targets
+        sens_rows.append(loop._sens)
+        cmds.append(fw._cmd)
         fw_rows.append(
-            (
-                int(fw.mode),
-                fw.stride,
-                fw.armed,
-                tg["td_angle_rad"],
-                tg["pump_accel_mps2"],
-                tg["target_speed_mps"],
-            )
-        )
-        gain_rows.append(tuple(fw.gains[g] for g in GAIN_NAMES))
+            (fw.mode, fw.stride, fw.armed, tg["td_angle_rad"], tg["pump_accel_mps2"],
+             tg["target_speed_mps"])
+        )  # fmt: skip
+        if fw.gains_version != gains_version:  # gains change rarely: one tuple until they do
+            gains_version = fw.gains_version
+            gains_now = tuple(fw.gains[g] for g in GAIN_NAMES)
+        gain_rows.append(gains_now)
         if bar is not None and len(ts) % 250 == 0:
             bar.update(250)
         if loop.sim.fallen and fell_at is None:
@@ -305,11 +370,23 @@ def simulate(
                 break
     if bar is not None:
         bar.close()
-    truth = {f: np.array([r[i] for r in truth_rows]) for i, f in enumerate(TRUE_FIELDS)}
-    sensors = {f: np.array([r[i] for r in sens_rows]) for i, f in enumerate(SENSOR_FIELDS)}
-    fwd = {f: np.array([r[i] for r in fw_rows]) for i, f in enumerate(FIRMWARE_FIELDS)}
+    # one conversion per table (flat float rows), then the columns: a list comprehension per
+    # column cost as much as a third of the physics
+    tr = _table(truth_rows, len(TRUE_FIELDS))
+    truth = {f: np.ascontiguousarray(tr[:, i]) for i, f in enumerate(TRUE_FIELDS)}
+    for f in ("in_contact", "slipping"):
+        truth[f] = truth[f].astype(bool)
+    sr = _table([r[:3] + r[3] + r[4] + r[5] for r in sens_rows], 15)
+    cols = (0, 1, 2, slice(3, 7), slice(7, 11), slice(11, 15))  # SENSOR_FIELDS order
+    sensors = {f: np.ascontiguousarray(sr[:, c]) for f, c in zip(SENSOR_FIELDS, cols, strict=True)}
+    fr = _table(fw_rows, len(FIRMWARE_FIELDS))
+    fwd = {f: np.ascontiguousarray(fr[:, i]) for i, f in enumerate(FIRMWARE_FIELDS)}
+    fwd["mode"] = fwd["mode"].astype(np.int64)
+    fwd["stride"] = fwd["stride"].astype(np.int64)
+    fwd["armed"] = fwd["armed"].astype(bool)
+    gr = _table(gain_rows, len(GAIN_NAMES))
     for i, g in enumerate(GAIN_NAMES):
-        fwd[f"gain_{g}"] = np.array([r[i] for r in gain_rows])
+        fwd[f"gain_{g}"] = np.ascontiguousarray(gr[:, i])
     run = SimRun(
         params=loop.params,
         gains=gains0,
@@ -322,9 +399,15 @@ def simulate(
         events=list(loop.events),
         label=label or f"sim:{bod.label}:seed{seed}",
         fell_at=fell_at,
+        extra={"sensor_noise_applied": loop.noise is not None},
     )
     run.strides = stride_table(run, prof)
     return run
+
+
+def _table(rows: list[tuple], width: int) -> np.ndarray:
+    """Rows of numbers (bools and ints included) as an (N, width) float64 array."""
+    return np.array(rows, dtype=np.float64).reshape(len(rows), width)
 
 
 def _ended(loop: SimLoop) -> bool:

@@ -136,10 +136,7 @@ class HopperSim:
         cal = [self.profile.motors[m] for m in MOTORS]
         self._dir = np.array([c.direction for c in cal], dtype=np.float64)
         self._zero = np.array([c.zero_rad for c in cal], dtype=np.float64)
-        self.applied_motor_torque_nm = np.zeros(4)
-        """Per-motor torque applied in the last step, motor frames, after saturation."""
         self.applied_joint_torque_nm = (0.0, 0.0)
-        self._current = np.zeros(4)
         """(hip, tail) joint torques applied in the last step."""
         self._k = params.leg_stiffness_npm
         self._c = params.leg_damping_nspm
@@ -164,7 +161,8 @@ class HopperSim:
         self._boom = (bm.radius_m, bm.pivot_height_m, bm.yaw_zero_rad, bm.elevation_zero_rad,
                       bm.pitch_zero_rad)  # fmt: skip
         self._current_t = (0.0, 0.0, 0.0, 0.0)
-        self._tau_last = [0.0, 0.0, 0.0, 0.0]
+        self._cmd_last: tuple = (0.0, 0.0, 0.0, 0.0)  # the last command given, as given
+        self._tau_last: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # after saturation
         tq = self.profile.torque
         self._kt = tq.kt_nm_per_a if tq.current_a is None else None
         self.reset(initial if initial is not None else self.default_initial())
@@ -418,38 +416,65 @@ class HopperSim:
 
     # ------------------------------------------------------------------------------ stepping
 
+    @property
+    def applied_motor_torque_nm(self) -> np.ndarray:
+        """Per-motor torque applied in the last step, motor frames, after saturation."""
+        return np.array(self._tau_last)
+
+    @property
+    def motor_current_a(self) -> np.ndarray:
+        """Per-motor current of the torque applied in the last step (the profile's torque model)."""
+        return np.array(self._current_t)
+
     def step(self, dt: float, motor_torque_nm: Sequence[float]) -> None:
         """Advance ``dt`` seconds under per-motor torques (motor frames), saturated at stall."""
-        n = max(1, int(round(dt * self._hz)))
-        h = 1.0 / self._hz
-        stall = self._stall
         if len(motor_torque_nm) != 4:
             raise ValueError("motor_torque_nm needs one torque per motor (4)")
-        tau = [stall if v > stall else -stall if v < -stall else float(v) for v in motor_torque_nm]
-        if tau != self._tau_last:
-            self._tau_last = tau
-            self.applied_motor_torque_nm = np.array(tau)
-            if self._kt is not None:  # plain K_T: skip the general (table) conversion
-                self._current = self.applied_motor_torque_nm / self._kt
-            else:
-                self._current = np.asarray(self.profile.torque.current(tau), dtype=np.float64)
-            self._current_t = tuple(self._current.tolist())
-        d = self._dirs
-        tau_h = d[0] * tau[0] + d[1] * tau[1]
-        tau_t = d[2] * tau[2] + d[3] * tau[3]
-        self.applied_joint_torque_nm = (tau_h, tau_t)
+        self._advance(max(1, int(round(dt * self._hz))), tuple(motor_torque_nm))
+
+    def _advance(self, n: int, cmd: tuple) -> None:
+        """:meth:`step` for ``n`` physics steps under a 4-tuple of motor torques."""
+        if cmd != self._cmd_last:
+            self._set_torques(cmd)
+        tau_h, tau_t = self.applied_joint_torque_nm
         space = self.space
         if space._bodies_to_check:
             space.step(0.0)  # let pymunk validate newly added bodies once
         space._locked = True
         try:
             if self._views is None:
-                self._substeps_accessors(n, h, tau_h, tau_t)
+                self._substeps_accessors(n, 1.0 / self._hz, tau_h, tau_t)
             else:
-                self._substeps(n, h, tau_h, tau_t)
+                self._substeps(n, 1.0 / self._hz, tau_h, tau_t)
         finally:
             space._locked = False
         self._check()
+
+    def _set_torques(self, cmd: tuple) -> None:
+        """Saturate a new command at stall; the joint torques and motor currents it makes."""
+        self._cmd_last = cmd
+        lim = self._stall
+        c0, c1, c2, c3 = cmd
+        tau = (
+            lim if c0 > lim else -lim if c0 < -lim else float(c0),
+            lim if c1 > lim else -lim if c1 < -lim else float(c1),
+            lim if c2 > lim else -lim if c2 < -lim else float(c2),
+            lim if c3 > lim else -lim if c3 < -lim else float(c3),
+        )
+        if tau == self._tau_last:
+            return
+        self._tau_last = tau
+        kt = self._kt
+        if kt is not None:  # plain K_T: skip the general (table) conversion
+            self._current_t = (tau[0] / kt, tau[1] / kt, tau[2] / kt, tau[3] / kt)
+        else:
+            cur = np.asarray(self.profile.torque.current(list(tau)), dtype=np.float64)
+            self._current_t = tuple(cur.tolist())
+        d = self._dirs
+        self.applied_joint_torque_nm = (
+            d[0] * tau[0] + d[1] * tau[1],
+            d[2] * tau[2] + d[3] * tau[3],
+        )
 
     def _substeps(self, n: int, h: float, tau_h: float, tau_t: float) -> None:
         """``n`` physics steps of ``h`` under constant joint torques, reading and writing the

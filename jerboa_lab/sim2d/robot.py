@@ -157,6 +157,7 @@ class SimulatedRobot:
             )
         if block_ticks < 1:
             raise ConfigError("block_ticks must be >= 1")
+        self.options = options or BusOptions(noise=SensorNoise(), seed=seed)
         self.loop = SimLoop(
             self.profile,
             self.body,
@@ -164,13 +165,13 @@ class SimulatedRobot:
             seed=seed,
             armed=armed,
             require_heartbeat=require_heartbeat,
+            noise=self.options.noise,  # the firmware reads the samples the bus carries
             **dict(sim_overrides or {}),
         )
         self.params = self.loop.params
         self.sim = self.loop.sim
         self.firmware = self.loop.firmware
         self.dt = 1.0 / self.params.control_hz
-        self.options = options or BusOptions(noise=SensorNoise(), seed=seed)
         self.bitrate = bitrate
         self.block_ticks = block_ticks
         self._serve = serve
@@ -366,7 +367,8 @@ class SimulatedRobot:
             )
             self.stats.ticks += 1
             if len(rows) >= self.block_ticks:
-                self._emit(self._gen.frames(TickBlock.from_rows(rows), fw.gains, replies))
+                block = TickBlock.from_rows(rows, noise_applied=loop.noise is not None)
+                self._emit(self._gen.frames(block, fw.gains, replies))
                 rows, replies = [], []
             lag = time.monotonic() - self._wall0 - loop.t
             if lag < 0:

@@ -460,14 +460,20 @@ class ForeAftTemplate:
         """v with h_w(v) = w, by Newton's method.
 
         h_w is only a local diffeomorphism, so the answer depends on the start: by default the
-        fixed-point iteration v <- R(beta(v1)) w from v = w (a contraction while
-        |w| (T_s/(2 rho_l) + k_p) < 1), which picks the branch through the operating range.
+        fixed-point iteration v <- R(beta(v1)) w from v = w, which picks the branch through the
+        operating range. Near a solution its rate is |v2| (T_s/(2 rho_l) + k_p), below 1 exactly
+        on the operating side of the singular line, so it runs until it has converged there
+        (slowly near the line), not a fixed number of times.
         """
         w = np.asarray(w, float)
         if v_guess is None:
             v = w.copy()
-            for _ in range(30):
-                v = rotate(self.td_angle(v[..., 0]), w)
+            for _ in range(2000):
+                nxt = rotate(self.td_angle(v[..., 0]), w)
+                done = np.all(np.abs(nxt - v) < 1e-9 * (1 + np.abs(v)))
+                v = nxt
+                if done:
+                    break
         else:
             v = np.array(v_guess, float)
         for _ in range(50):

@@ -22,23 +22,27 @@ def profile():
     return load_profile()
 
 
-def test_point_mass_holds_speed_at_default_gains(profile):
-    target = profile.gains["xdot_star"].default
-    run = simulate(profile, "point-mass", n_strides=32)
+SEEDS = range(5)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("target", [None, 0.2, 0.4])
+def test_point_mass_holds_speed(profile, seed, target):
+    """At the default gains, for the default xdot* (0.3 m/s), 0.2 and 0.4 m/s, on seeds 0-4:
+    every stride after the first 5 within 10 % of the target, and the toe never slips."""
+    if target is None:
+        target = profile.gains["xdot_star"].default
+    run = simulate(profile, "point-mass", n_strides=32, seed=seed, gains={"xdot_star": target})
     st = run.strides
     assert run.fell_at is None and len(st) >= 30
     assert list(st.columns[: len(STRIDE_COLUMNS)]) == list(STRIDE_COLUMNS)
     speed = st.speed_mean.to_numpy()[5:]
     assert np.all(np.abs(speed / target - 1) < 0.10), speed
+    assert not [t for k, t in run.events if k == "slip"]
 
 
-def test_point_mass_second_target_and_retargeting(profile):
-    run = simulate(profile, "point-mass", n_strides=32, gains={"xdot_star": 0.2})
-    st = run.strides
-    assert run.fell_at is None and len(st) >= 30
-    speed = st.speed_mean.to_numpy()[5:]
-    assert np.all(np.abs(speed / 0.2 - 1) < 0.10), speed
-    # changing xdot* on the fly (GainSet) changes the speed accordingly
+def test_point_mass_retargeting(profile):
+    """Changing xdot* on the fly (GainSet) changes the speed accordingly."""
     run2 = simulate(profile, "point-mass", duration_s=14.0, gain_schedule=[(5.0, "xdot_star", 0.2)])
     st2 = run2.strides
     before = st2.speed_mean[(st2.t_td > 2.0) & (st2.t_td < 5.0)].mean()
@@ -77,22 +81,25 @@ def test_lighter_tail_swings_further_hop_height_unchanged(tail_runs):
     assert abs(apex_l - apex_h) < 0.10 * apex_h  # apex height of the hip above the ground
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known, not met: the flight height above touchdown of the 100 g tail is about 27 % "
-    "higher at the default gains (docs/sim2d.md, 'Tail mass')",
-)
 def test_lighter_tail_flight_height_within_10_percent(tail_runs):
+    """The flight height above touchdown too: with the paper's feed-forward pump the force on
+    the leg spring follows the commanded torque whatever the tail's mass (docs/sim2d.md)."""
     rest = 0.105
     (_, apex_l), (_, apex_h) = tail_runs[0.100], tail_runs[0.150]
     assert abs((apex_l - rest) - (apex_h - rest)) < 0.10 * (apex_h - rest)
 
 
 def test_leap_raises_the_next_apex_and_slows(profile):
-    run = simulate(profile, "point-mass", duration_s=8.0, leap_at=[5.0], leap_rad=0.05)
+    # the leap goes in mid-stance (the run is deterministic up to it), so that the hip servo has
+    # the whole next flight to reach the larger angle: a leap sent just before a touchdown is
+    # spent at once, with the leg still on its way
+    plain = simulate(profile, "point-mass", duration_s=6.0).strides
+    s0 = plain[plain.t_td > 5.0].iloc[0]
+    t_leap = 0.5 * (s0.t_td + s0.t_lo)
+    run = simulate(profile, "point-mass", duration_s=8.0, leap_at=[t_leap], leap_rad=0.05)
     st = run.strides
     assert run.fell_at is None
-    k = int(np.argmax(st.t_td.to_numpy() > 5.0))  # the first TD after the leap command
+    k = int(np.argmax(st.t_td.to_numpy() > t_leap))  # the first TD after the leap command
     before = st.iloc[k - 3 : k]
     leap = st.iloc[k]
     assert leap.gain_leap == pytest.approx(0.05)
@@ -109,7 +116,7 @@ def test_planar_hops_100_strides(profile):
     st = run.strides
     assert run.fell_at is None and len(st) >= 100
     target = profile.gains["xdot_star"].default
-    assert st.speed_mean[5:].mean() == pytest.approx(target, rel=0.2)
+    assert st.speed_mean[5:].mean() == pytest.approx(target, rel=0.1)
     assert np.abs(run.truth["phi1"]).max() < 0.6  # pitch stays bounded
     assert sum(k == "slip" for k, _ in run.events) <= 5  # and the toe holds
 

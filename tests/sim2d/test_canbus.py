@@ -126,7 +126,8 @@ def test_counters_roll_over_255_to_0_and_continue_across_blocks(profile):
     blk = make_block(700)
     parts = []
     for a in range(0, 700, 7):  # uneven blocks
-        sub = TickBlock(**{f.name: getattr(blk, f.name)[a : a + 7] for f in fields(TickBlock)})
+        cols = [f.name for f in fields(TickBlock) if f.name != "noise_applied"]
+        sub = TickBlock(**{c: getattr(blk, c)[a : a + 7] for c in cols})
         parts.append(gen.frames(sub))
     by = split(profile, FrameBatch.concat(parts))
     for name in ("Boom", "MotorStatusTailB", "MotorCommandHipLeft", "ControllerState"):
@@ -302,3 +303,44 @@ def test_a_gain_change_is_reported_at_once(profile):
     blk.t = blk.t + n * DT
     fb2 = gen.frames(blk, gains={"k_t": np.full(n, 9.5)})
     assert "GainReport" not in split(profile, fb2)
+
+
+def test_firmware_and_bus_see_the_same_noisy_sample(profile):
+    """With sensor noise the firmware reads the very samples the bus frames carry: the frames
+    decode to the run's (noisy) sensors to within the bus quantum, the generator adds no second
+    noise, and the noise is there (the readings differ from the noise-free run's by about sigma)."""
+    from jerboa_lab.sim2d.headless import SimLoop, sensor_quanta, simulate
+
+    nz = SensorNoise().scaled(3.0)
+    noisy = simulate(profile, "point-mass", duration_s=1.0, noise=nz)
+    clean = simulate(profile, "point-mass", duration_s=1.0)
+    assert noisy.extra["sensor_noise_applied"] and not clean.extra["sensor_noise_applied"]
+    blk = TickBlock.from_simrun(noisy)
+    assert blk.noise_applied
+    # the same seed and start: up to the first tick the state is the same, so the first
+    # readings differ by the noise alone
+    d = noisy.sensors["body_pitch_rad"][:1] - clean.sensors["body_pitch_rad"][:1]
+    assert 0 < abs(d[0]) < 5 * nz.body_pitch_rad
+    # each tick's reading minus the noise-free reading of the true state: the noise, at its std
+    loop = SimLoop(profile, "point-mass", noise=nz)
+    samples = []
+    for _ in range(500):
+        loop.advance()
+        v = loop.last_state
+        ideal = loop.sim.sensor_values(v[1], v[2], v[5], v[7], v[8], v[11], v[12])
+        samples.append(np.subtract(loop.last_sensors[4], ideal[4]))  # motor velocities
+    assert np.std(samples) == pytest.approx(nz.motor_vel_radps, rel=0.1)
+    assert abs(np.mean(samples)) < 0.1 * nz.motor_vel_radps
+    gen = FrameGenerator(profile, "point-mass", options=BusOptions(noise=nz, seed=5))
+    frames = gen.frames(blk)
+    boom = profile.codec.decode("Boom", split(profile, frames)["Boom"][1])
+    q = sensor_quanta(profile)["body_pitch_rad"]
+    n = min(len(boom["pitch"]), len(blk.body_pitch_rad))
+    assert np.max(np.abs(boom["pitch"][:n] - blk.body_pitch_rad[:n])) <= 0.5 * q + 1e-12
+    # the firmware's own reading is that sample, quantised like the bus
+    loop = SimLoop(profile, "point-mass", noise=nz)
+    for _ in range(5):
+        loop.advance()
+        read = round(loop.last_sensors[2] / q) * q - profile.boom.pitch_zero_rad
+        assert loop.firmware.estimate["phi1"] == pytest.approx(read, abs=1e-12)
+        assert abs(loop.last_sensors[2] - loop.last_state[5]) > 1e-9  # noisy, not the truth

@@ -195,3 +195,67 @@ def test_pump_torque_gives_the_commanded_leg_acceleration(profile, body, theta1)
 
     acc = (radial_speed(tau) - radial_speed(0.0)) / dt
     assert acc == pytest.approx(-gv, rel=0.08)
+
+
+def _flight_readings(profile, t: np.ndarray, x_com: np.ndarray, phi2: np.ndarray):
+    """Boom and motor readings (quantised to the bus) of a robot in flight at z = 0.2 m whose
+    CoM moves as x_com while its tail swings as phi2 (pitch locked at 0)."""
+    from jerboa_lab.sim2d.headless import sensor_quanta
+    from jerboa_lab.sim2d.model import HopperSim
+    from jerboa_lab.sim2d.params import SimParams
+
+    r = profile.robot
+    x_hip = x_com + r.tail_mass_kg * r.tail_length_m / r.total_mass_kg * np.cos(phi2)
+    phi2dot = np.gradient(phi2, t)
+    sim = HopperSim(SimParams.from_profile(profile, "point-mass"), profile=profile)
+    qn = sensor_quanta(profile)
+
+    def q(v, name):
+        return round(v / qn[name]) * qn[name]
+
+    for i in range(len(t)):
+        yaw, elev, pitch, pos, vel, _ = sim.sensor_values(
+            x_hip[i], 0.2, 0.0, 0.0, 0.0, phi2[i], phi2dot[i]
+        )
+        yield (
+            q(yaw, "boom_yaw_rad"),
+            q(elev, "boom_elevation_rad"),
+            q(pitch, "body_pitch_rad"),
+            [q(v, "motor_pos_rad") for v in pos],
+            [q(v, "motor_vel_radps") for v in vel],
+        )
+
+
+@pytest.mark.parametrize("v_com", [0.2, 0.3, -0.25])
+def test_stepping_uses_the_com_speed_fitted_over_the_flight(profile, v_com):
+    """In flight the CoM moves at constant speed while the hip does not (the tail swings back):
+    the firmware's fitted CoM speed matches it to a few mm/s from quantised boom readings (0.46 mm
+    a count), where the 500 Hz tracker's hip rate is off by several cm/s, and the commanded TD
+    angle is Raibert's for that speed."""
+    fw = Firmware(profile, Body.POINT_MASS, armed=True, require_heartbeat=False)
+    t = np.arange(60) * fw.dt  # a 0.12 s flight
+    phi2 = 0.5 * np.cos(2 * np.pi * 3.0 * t)  # the tail swinging +-0.5 rad
+    x_com = 1.0 + v_com * t
+    tracker_err = []
+    for i, reading in enumerate(_flight_readings(profile, t, x_com, phi2)):
+        fw.control_values(t[i], *reading)
+        assert fw.mode == Mode.FLIGHT
+        if i > 10:
+            tracker_err.append(abs(fw.estimate["xdot"] - v_com))
+    assert fw.flight_speed_mps == pytest.approx(v_com, abs=0.005)
+    assert max(tracker_err) > 0.03  # the hip's own rate would not do
+    g = fw.gains
+    beta = v_com * g["t_s"] / (2 * profile.robot.leg_length_m) + g["k_p"] * (v_com - g["xdot_star"])
+    assert fw.targets["td_angle_rad"] == pytest.approx(beta, abs=0.005 * (0.47 + g["k_p"]))
+
+
+def test_pump_is_feed_forward_as_in_the_paper(profile):
+    """The pump torque depends on the commanded g_v (and, on a body free to pitch, the leg
+    angle), not on how far the tail has swung: the force on the leg spring follows the
+    commanded torque, so a lighter tail that swings further does not get more (Table II)."""
+    for body in ("vertical", "point-mass", "planar"):
+        fw = Firmware(profile, body)
+        taus = [fw._pump_torque(3.0, 0.1, phi2) for phi2 in (-0.8, 0.0, 0.6, 1.0)]
+        assert np.ptp(taus) == 0.0 and taus[0] < 0  # pumping down on chi'' = +g_v needs tau < 0
+        fw.pump_xi_correction = True  # the optional geometric correction does depend on it
+        assert abs(fw._pump_torque(3.0, 0.1, 1.0)) > 1.1 * abs(fw._pump_torque(3.0, 0.1, 0.1))

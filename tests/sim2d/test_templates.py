@@ -313,10 +313,12 @@ def test_hw_is_leg_polar_velocity_and_singular_line(fa):
     )
     # the paper's sufficient set v2 < -2 rho_l/T_s lies beyond the line
     assert -2 * fa.rho_l_m / fa.t_s_s < v_sing
-    # round trip away from the line
-    np.testing.assert_allclose(
-        fa.hw_inverse(fa.hw(vv[vv[:, 1] > v_sing + 0.2])), vv[vv[:, 1] > v_sing + 0.2], atol=1e-10
-    )
+    # round trip away from the line, at touchdown angles a leg can have (|beta| < 0.6 rad: h_w
+    # is not injective globally, and at beta ~ 1 rad another branch lies on the same side)
+    vr = np.stack([rng.uniform(-0.6, 1.0, 40), rng.uniform(v_sing + 0.2, -0.2, 40)], -1)
+    vr = vr[np.abs(fa.td_angle(vr[:, 0])) < 0.6]
+    assert len(vr) >= 20
+    np.testing.assert_allclose(fa.hw_inverse(fa.hw(vr)), vr, atol=1e-10)
 
 
 # ------------------------------------------------------------------------------------------ HIR
