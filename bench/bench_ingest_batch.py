@@ -16,7 +16,7 @@ Measured side by side in one run (see docs/benchmarks.md for the targets):
     python bench/bench_ingest_batch.py --minutes 2     # a quick look
 
 ``run(repeats, minutes=60)`` is the entry point of bench/run.py: the synthetic recording is
-generated once and cached (under the temp directory, keyed by length, profile hash and format
+generated once and cached (under the temp directory, keyed by length, DBC hash and format
 version), so repeats and later runs only read it; repeats of the slow steps stop at a time budget.
 """
 
@@ -206,11 +206,19 @@ def write_recording(path: Path, profile, fb: FrameBatch) -> None:
     tmp.replace(path)
 
 
+def bus_key(profile) -> str:
+    """What the synthetic bus depends on: the DBC (not gain defaults or calibration, which
+    change often and would force an hour-long recording to be rebuilt for nothing)."""
+    import hashlib
+
+    return hashlib.sha256(Path(profile.dbc_path).read_bytes()).hexdigest()[:12]
+
+
 def recording(profile, minutes: float) -> tuple[Path, int]:
     """A cached synthetic recording of ``minutes`` of the bus, and its frame count."""
     from jerboa_lab.ingest.mcapfmt import FORMAT_VERSION
 
-    key = f"{profile.hash[:12]}-v{FORMAT_VERSION}-s{SYNTH_VERSION}"
+    key = f"{bus_key(profile)}-v{FORMAT_VERSION}-s{SYNTH_VERSION}"
     path = cache_dir() / f"bus-{minutes:g}min-{key}.mcap"
     count = path.with_suffix(".frames")
     if path.exists() and count.exists():
@@ -294,6 +302,23 @@ def run(
                 f"frames_to_telemetry; {size / n:.2f} B/frame on disk. CPU time of this process "
                 "(the machine is shared)."
             ),
+        )
+    )
+
+    # 1b. the public path notebooks use: jerboa_lab.load (read, group, convert, metadata)
+    import jerboa_lab
+
+    loads = cpu_repeats(lambda: jerboa_lab.load(path, profile=prof), repeats, budget_s)
+    c_load = statistics.median(loads)
+    out.append(
+        Result(
+            name=f"jerboa_lab.load, {label}",
+            ours=c_load,
+            unit="CPU s",
+            target="<= 4 s (>= 4.5M frames/CPU-s)",
+            passed=c_load <= 4.0,
+            spread=_spread(loads),
+            note=f"{n / c_load / 1e6:.2f}M frames/CPU-s; median of the runs",
         )
     )
 

@@ -26,6 +26,7 @@ import io
 import mmap
 import os
 import struct
+import threading
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -367,8 +368,22 @@ def _zstd_bounded(raw: memoryview, usize: int) -> bytes:
     if fcs >= 0:
         if fcs != usize:
             raise ValueError(f"zstd frame holds {fcs} bytes, chunk header says {usize}")
-        return zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+        return _zstd_decompressor().decompress(raw, max_output_size=usize)
     return _read_bounded(zstandard.ZstdDecompressor().stream_reader(bytes(raw)), usize)
+
+
+_LOCAL = threading.local()
+
+
+def _zstd_decompressor() -> Any:
+    """One zstd decompression context per thread, reused across chunks (an hour has 3,600):
+    a context is not safe to share between threads."""
+    d = getattr(_LOCAL, "zstd", None)
+    if d is None:
+        import zstandard
+
+        d = _LOCAL.zstd = zstandard.ZstdDecompressor()
+    return d
 
 
 def _lz4_bounded(raw: memoryview, usize: int) -> bytes:

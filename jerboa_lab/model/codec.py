@@ -137,8 +137,14 @@ class Codec:
             raise ValueError("payload array must have shape (N, 8)")
         return d.view(">u8" if big_endian else "<u8").reshape(-1).astype(np.uint64, copy=False)
 
-    def decode_raw(self, name: str, data: np.ndarray) -> dict[str, np.ndarray]:
-        """Raw integer counts (int64) per signal, or float values for float signals."""
+    def decode_raw(
+        self, name: str, data: np.ndarray, *, narrow: bool = False
+    ) -> dict[str, np.ndarray]:
+        """Raw integer counts (int64) per signal, or float values for float signals.
+
+        ``narrow``: byte-aligned Intel integer fields come back in their own width (e.g. int16),
+        as read-only strided views of ``data``: half the memory traffic for callers that scale
+        them to float at once (the values are the same)."""
         lay = self.messages[name]
         le = self._words(data, False)
         be = self._words(data, True) if lay.has_big_endian else None
@@ -146,10 +152,16 @@ class Codec:
         d = np.ascontiguousarray(data, dtype=np.uint8)
         for s in lay.signals.values():
             if not s.big_endian and not s.is_float and s.shift % 8 == 0 and s.length in (8, 16, 32):
-                # byte-aligned Intel field: read it as a little-endian integer of its own width
+                # byte-aligned Intel field: read it as a little-endian integer of its own width,
+                # through a strided view of the payload bytes (no copy of the byte columns)
                 b = s.shift // 8
                 kind = ("<i" if s.signed else "<u") + str(s.length // 8)
-                out[s.name] = d[:, b : b + s.length // 8].copy().view(kind)[:, 0].astype(np.int64)
+                col = d[:, b : b + s.length // 8].view(kind)[:, 0]
+                if narrow:
+                    col.flags.writeable = False
+                    out[s.name] = col
+                else:
+                    out[s.name] = col.astype(np.int64)
                 continue
             w = be if s.big_endian else le
             assert w is not None
@@ -228,78 +240,89 @@ class Codec:
         return FrameBatch.from_arrays(t, lay.frame_id, data, lay.length, flags)
 
     # --------------------------------------------------------------------------------- grouping
-    SPLIT_CHUNK = 1 << 20
+    SPLIT_CHUNK = 1 << 17  # frames per pass: 1 MB of times and of payloads, in cache
 
     def split(self, frames: FrameBatch) -> SplitFrames:
         """Group frames by known message; count unknown IDs, wrong DLCs, error/remote frames.
 
         Only 11-bit data frames are decoded. A frame whose DLC differs from the DBC's length is
-        malformed: it is counted, never decoded. Long batches are grouped a million frames at a
-        time and the pieces joined: the gathers then stay in cache (3x faster on an hour).
+        malformed: it is counted, never decoded. Each frame gets a small message code from a
+        dense 11-bit ID table (one gather); the groups' sizes are then known, so their arrays are
+        allocated once and filled ``SPLIT_CHUNK`` frames at a time (a stable sort of the
+        chunk's codes, then gathers that stay in cache). Payloads move as one 64-bit word per
+        frame: gathering (N, 8) byte rows is ten times slower.
         """
-        n = len(frames)
-        if n <= self.SPLIT_CHUNK:
-            return self._split_one(frames)
-        pieces: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-        total = SplitFrames({})
-        for i in range(0, n, self.SPLIT_CHUNK):
-            part = self._split_one(frames.take(slice(i, i + self.SPLIT_CHUNK)))
-            for name, tv in part.by_name.items():
-                pieces.setdefault(name, []).append(tv)
-            for src, dst in (
-                (part.unknown_ids, total.unknown_ids),
-                (part.wrong_dlc, total.wrong_dlc),
-            ):
-                for k, v in src.items():
-                    dst[k] = dst.get(k, 0) + v
-            total.error_frames += part.error_frames
-            total.remote_frames += part.remote_frames
-        for name, tvs in pieces.items():
-            total.by_name[name] = (
-                np.concatenate([t for t, _ in tvs]),
-                np.concatenate([d for _, d in tvs]),
-            )
-        return total
-
-    def _split_one(self, frames: FrameBatch) -> SplitFrames:
-        fl = frames.flags
-        n = len(frames)
-        special = (fl & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) != 0
-        err = int(np.count_nonzero(fl & FrameFlags.ERROR))
-        rem = int(np.count_nonzero((fl & FrameFlags.REMOTE) != 0))
-        ids = frames.arb_id
         lays = [lay for lay in self.by_id.values() if lay.frame_id < 2048]
-        # One pass: an 11-bit ID -> message index lookup table (-1 unknown), then a stable
-        # counting sort by message index groups the frames in O(n) without 20 masks over 18M.
-        lut = np.full(2048, -1, np.int16)
+        code, wrong, unknown, err, rem = self._codes(frames, lays)
+        counts = np.bincount(code + 1, minlength=len(lays) + 2)[1:]  # [k]: message k
+        t_out = {k: np.empty(int(counts[k]), np.float64) for k in range(len(lays)) if counts[k]}
+        d_out = {k: np.empty(int(counts[k]), np.uint64) for k in t_out}
+        filled = dict.fromkeys(t_out, 0)
+        words = _payload_words(frames.data)
+        n = len(frames)
+        step = max(int(self.SPLIT_CHUNK), 1)
+        for i in range(0, n if t_out else 0, step):
+            c = code[i : i + step]
+            order = np.argsort(c, kind="stable")
+            bounds = np.cumsum(np.bincount(c + 1, minlength=len(lays) + 2))  # group k ends at [k+1]
+            t_c, w_c = frames.t[i : i + step], words[i : i + step]
+            for k, t_k in t_out.items():
+                a, b = int(bounds[k]), int(bounds[k + 1])
+                if b > a:
+                    idx = order[a:b]
+                    f = filled[k]
+                    t_k[f : f + b - a] = t_c[idx]
+                    d_out[k][f : f + b - a] = w_c[idx]
+                    filled[k] = f + b - a
+        by_name = {
+            lays[k].name: (t_k, d_out[k].view(np.uint8).reshape(-1, 8)) for k, t_k in t_out.items()
+        }
+        return SplitFrames(by_name, unknown, wrong, err, rem)
+
+    def _codes(
+        self, frames: FrameBatch, lays: list[MessageLayout]
+    ) -> tuple[np.ndarray, dict[int, int], dict[int, int], int, int]:
+        """Per-frame message index into ``lays`` (-1: not decodable, ``len(lays)``: wrong DLC),
+        with the wrong-DLC counts by ID, unknown-ID counts, error and remote frame counts.
+
+        Computed ``SPLIT_CHUNK`` frames at a time: the masks stay small and in cache instead of
+        a dozen fresh arrays as long as the batch (page faults dominate them on a busy host)."""
+        lut = np.full(2048, -1, np.int8 if len(lays) < 127 else np.int16)
         for k, lay in enumerate(lays):
             lut[lay.frame_id] = k
-        code = lut[np.minimum(ids, 2047)]
-        code[(ids >= 2048) | special] = -1
         lengths = np.array([lay.length for lay in lays] + [0], np.uint8)
-        bad = (code >= 0) & (frames.dlc != lengths[code])
-        wrong: dict[int, int] = {}
-        if bad.any():
-            for k, c in enumerate(np.bincount(code[bad], minlength=len(lays))):
-                if c:
-                    wrong[lays[k].frame_id] = int(c)
-            known = code >= 0
-            code[bad] = len(lays)  # known but malformed: a group of its own, dropped
-        else:
-            known = code >= 0
-        unk_mask = ~known & ((fl & (FrameFlags.ERROR | FrameFlags.REMOTE)) == 0)
+        n = len(frames)
+        code = np.empty(n, lut.dtype)
+        wrong_c = np.zeros(len(lays), np.int64)
         unknown: dict[int, int] = {}
-        if unk_mask.any():
-            u, c = np.unique(ids[unk_mask], return_counts=True)
-            unknown = {int(a): int(b) for a, b in zip(u, c, strict=True)}
-        by_name: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        if n:
-            order = np.argsort(code, kind="stable")
-            counts = np.bincount(code + 1, minlength=len(lays) + 2)
-            bounds = np.concatenate(([0], np.cumsum(counts)))
-            for k, lay in enumerate(lays):
-                a, b = bounds[k + 1], bounds[k + 2]
-                if b > a:  # only messages with decodable frames
-                    idx = order[a:b]
-                    by_name[lay.name] = (frames.t[idx], frames.data[idx])
-        return SplitFrames(by_name, unknown, wrong, err, rem)
+        err = rem = 0
+        step = max(int(self.SPLIT_CHUNK), 1)
+        for i in range(0, n, step):
+            fl, ids = frames.flags[i : i + step], frames.arb_id[i : i + step]
+            err += int(np.count_nonzero(fl & FrameFlags.ERROR))
+            rem += int(np.count_nonzero(fl & FrameFlags.REMOTE))
+            c = code[i : i + step]
+            np.take(lut, np.minimum(ids, 2047), out=c, mode="clip")  # ids already <= 2047
+            special = (fl & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) != 0
+            special |= ids >= 2048
+            if special.any():
+                c[special] = -1
+            bad = frames.dlc[i : i + step] != lengths[c]  # code -1 reads the trailing 0 ...
+            bad &= c >= 0  # ... and is masked here
+            if bad.any():
+                wrong_c += np.bincount(c[bad], minlength=len(lays))
+                c[bad] = len(lays)  # known but malformed: a group of its own, dropped
+            unk = c < 0
+            unk &= (fl & (FrameFlags.ERROR | FrameFlags.REMOTE)) == 0
+            if unk.any():
+                u, cnt = np.unique(ids[unk], return_counts=True)
+                for a, b in zip(u.tolist(), cnt.tolist(), strict=True):
+                    unknown[a] = unknown.get(a, 0) + b
+        wrong = {lays[k].frame_id: int(v) for k, v in enumerate(wrong_c) if v}
+        return code, wrong, dict(sorted(unknown.items())), err, rem
+
+
+def _payload_words(data: np.ndarray) -> np.ndarray:
+    """(N, 8) payload bytes as N uint64 words (a view when possible): one element per frame."""
+    d = np.ascontiguousarray(data, dtype=np.uint8)
+    return d.view(np.uint64).reshape(-1)

@@ -92,7 +92,7 @@ def elapsed_from_steps(dt_s: np.ndarray, dcounter: np.ndarray, period_s: float) 
     The counter step fixes the count modulo 256; the interval in periods picks the turn:
     ``n = dc + 256 * round((dt / period - dc) / 256)`` (1 = none lost, 0 = duplicate).
     """
-    dc = np.asarray(dcounter, np.int64) % 256
+    dc = np.asarray(dcounter, np.int64) & 255  # = % 256 on two's complement, 5x cheaper
     est = np.asarray(dt_s, np.float64) / period_s
     return dc + 256 * np.round((est - dc) / 256.0).astype(np.int64)
 
@@ -104,45 +104,110 @@ def frames_elapsed(t: np.ndarray, counter: np.ndarray, period_s: float) -> np.nd
     return elapsed_from_steps(np.diff(t), np.diff(np.asarray(counter, np.int64)), period_s)
 
 
+def count_at_or_before(tf: np.ndarray, tg: np.ndarray, eps: float = 0.0) -> np.ndarray:
+    """``np.searchsorted(tf, tg + eps, side="right")`` for sorted ``tf`` and an ascending grid
+    ``tg``, in O(len(tf) + len(tg)) instead of O(len(tg) log len(tf)).
+
+    Each frame's first grid index (the number of keys ``tg + eps`` below it) is guessed from
+    the grid's mean step and checked against its two neighbouring keys, the same float sums the
+    search compares; the few frames the guess misses are searched. A histogram of those
+    indices, cumulated, is the count at every grid time: identical to the search.
+    """
+    m, n = len(tg), len(tf)
+    if m < 2 or n == 0 or not (np.isfinite(tf[0]) and np.isfinite(tf[-1])):
+        return np.searchsorted(tf, tg + eps, side="right")
+    g0 = float(tg[0])
+    step = (float(tg[-1]) - g0) / (m - 1)
+    if not (step > 0 and np.isfinite(step)):
+        return np.searchsorted(tf, tg + eps, side="right")
+    keys = np.empty(m + 2)  # -inf, tg + eps, +inf: keys[k] and keys[k + 1] bracket index k
+    keys[0], keys[-1] = -np.inf, np.inf
+    np.add(tg, eps, out=keys[1:-1])
+    guess = tf - (g0 + eps)
+    guess /= step
+    np.ceil(guess, out=guess)
+    np.clip(guess, 0, m, out=guess)
+    k = guess.astype(np.intp)
+    ok = keys[k] < tf  # the key before index k is below the frame ...
+    ok &= keys[1:][k] >= tf  # ... and the key at k is not
+    if not ok.all():
+        miss = np.flatnonzero(~ok)
+        k[miss] = np.searchsorted(keys[1:-1], tf[miss], side="left")
+    return np.cumsum(np.bincount(k, minlength=m + 1)[:m])
+
+
 @dataclass
 class _Bracket:
     """Where each grid time falls among one group's frame times."""
 
     j: np.ndarray  # index of the frame at or before t_k (clipped)
-    valid: np.ndarray  # bracketing frames within the gap threshold
-    bridged: np.ndarray  # valid, but across at least one missing frame
-    snap: np.ndarray  # valid only because a frame is at t_k (a gap follows): take its value
+    valid: np.ndarray  # bracketing frames within the gap threshold (bool per sample)
+    bridged: int  # valid samples interpolated across at least one missing frame
+    snap: np.ndarray  # sample indices valid only because a frame is at t_k (a gap follows)
+    invalid: np.ndarray  # sample indices not valid: masked by the callers (few, usually)
 
 
 def _bracket(
-    tf: np.ndarray, tg: np.ndarray, thr: float, period: float | None, hold: bool = False
+    tf: np.ndarray,
+    tg: np.ndarray,
+    thr: float,
+    period: float | None,
+    hold: bool = False,
+    dtf: np.ndarray | None = None,
 ) -> _Bracket:
     """Bracketing frames of each grid time. After a group's last frame nothing can be
-    interpolated, but a ``hold`` signal stays valid for ``thr``: it is not in a gap (yet)."""
-    n = len(tf)
+    interpolated, but a ``hold`` signal stays valid for ``thr``: it is not in a gap (yet).
+
+    The frame count at or before each sample is non-decreasing along the grid, so "before the
+    first frame" and "at or after the last" are a prefix and a suffix of the grid; the samples
+    outside every short bracket (gaps, ends) are few and are examined one by one by index,
+    without full-length masks. ``dtf`` is ``np.diff(tf)`` if the caller has it."""
+    n, m = len(tf), len(tg)
     if n == 0:
-        z = np.zeros(len(tg), bool)
-        return _Bracket(np.zeros(len(tg), np.int64), z, z.copy(), z.copy())
+        return _Bracket(
+            np.zeros(m, np.int64), np.zeros(m, bool), 0, np.empty(0, np.intp), np.arange(m)
+        )
     eps = 1e-6  # a frame within 1 us of a grid time counts as at that time
-    right = np.searchsorted(tf, tg + eps, side="right")
-    prev = np.clip(right - 1, 0, n - 1)
-    nxt = np.clip(right, 0, n - 1)
-    span = tf[nxt] - tf[prev]
-    at_last = right == n
-    at_frame = np.abs(tg - tf[prev]) <= eps  # a frame is here: valid even if a gap follows
-    inside = ~at_last & (span <= thr)
-    tail = at_last & (tg - tf[n - 1] <= thr) if hold else np.zeros(len(tg), bool)
-    valid = (right >= 1) & (at_frame | inside | tail)
-    bridged = inside & (right >= 1) & (span > 1.5 * period) if period else np.zeros(len(tg), bool)
-    return _Bracket(prev, valid, bridged, valid & ~inside & ~tail)
+    right = count_at_or_before(tf, tg, eps)
+    k0 = int(np.searchsorted(right, 1))  # first sample at or after the first frame
+    k1 = int(np.searchsorted(right, n))  # first sample at or after the last frame
+    prev = right - 1
+    prev[:k0] = 0
+    # the span of the bracket [prev, prev + 1] is the frame interval after prev (from k1 on
+    # there is no next frame: span 0, and those samples are never inside)
+    span = np.zeros(m)
+    if n > 1:
+        span[:k1] = (np.diff(tf) if dtf is None else dtf)[prev[:k1]]
+    inside = span <= thr
+    inside[:k0] = False
+    inside[k1:] = False
+    bridged = 0
+    if period:
+        across = span > 1.5 * period
+        across &= inside
+        bridged = int(np.count_nonzero(across))
+    out = np.flatnonzero(~inside)
+    i0 = int(np.searchsorted(out, k0))
+    cand = out[i0:]  # after the first frame but in no short bracket: a gap or the end
+    at_frame = np.abs(tg[cand] - tf[prev[cand]]) <= eps  # a frame is here: valid even so
+    ok = at_frame.copy()
+    snap = at_frame
+    if hold:
+        tail = (cand >= k1) & (tg[cand] - tf[n - 1] <= thr)
+        ok |= tail
+        snap = at_frame & ~tail
+    valid = inside
+    valid[cand[ok]] = True
+    return _Bracket(prev, valid, bridged, cand[snap], np.concatenate((out[:i0], cand[~ok])))
 
 
 def _interp(tf: np.ndarray, vf: np.ndarray, tg: np.ndarray, br: _Bracket) -> np.ndarray:
     if len(tf) == 0:
         return np.full(len(tg), np.nan)
     out = np.interp(tg, tf, vf)
-    out[br.snap] = vf[br.j[br.snap]]  # not a fraction of whatever follows the gap
-    out[~br.valid] = np.nan
+    if len(br.snap):
+        out[br.snap] = vf[br.j[br.snap]]  # not a fraction of whatever follows the gap
+    out[br.invalid] = np.nan
     return out
 
 
@@ -161,7 +226,7 @@ def _hold(
         return np.full(len(tg), fill)
     if br is not None:
         return np.asarray(vf, np.float64)[br.j]
-    j = np.searchsorted(tf, tg + 1e-6, side="right") - 1  # a frame within 1 us counts as at t
+    j = count_at_or_before(tf, tg, 1e-6) - 1  # a frame within 1 us counts as at t
     out = np.asarray(vf, np.float64)[np.clip(j, 0, None)]
     out[j < 0] = fill
     return out
@@ -185,10 +250,12 @@ def savgol_runs(y: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
     return out
 
 
-def _gap_list(group: str, tf: np.ndarray, thr: float, t0: float) -> list[tuple[str, float, float]]:
+def _gap_list(
+    group: str, tf: np.ndarray, thr: float, t0: float, dtf: np.ndarray | None = None
+) -> list[tuple[str, float, float]]:
     if len(tf) < 2:
         return []
-    d = np.diff(tf)
+    d = np.diff(tf) if dtf is None else dtf
     idx = np.flatnonzero(d > thr)
     return [(group, float(tf[i] - t0), float(tf[i + 1] - t0)) for i in idx]
 
@@ -209,7 +276,7 @@ class _LazyDecoded:
 
     def __getitem__(self, name: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         tf, data = self.frames_by[name]
-        return tf - self.t0, self.codec.decode_raw(name, data)
+        return tf - self.t0, self.codec.decode_raw(name, data, narrow=True)
 
 
 def frames_to_telemetry(
@@ -300,24 +367,25 @@ def frames_to_telemetry(
     ) -> _Bracket:
         meta.frame_counts[name] = len(tf)
         p = period(name)
+        dtf = np.diff(tf)  # one difference of the frame times, shared by every check below
         if p and "counter" in raw and len(tf) > 1:
-            el = frames_elapsed(tf, raw["counter"], p)
+            el = elapsed_from_steps(dtf, np.diff(np.asarray(raw["counter"], np.int64)), p)
             drops = int(np.clip(el - 1, 0, None).sum())
             if name in received:  # a timestamp glitch reorders frames the bus sent in order
                 el_rx = frames_elapsed(*received[name], p)
                 drops = min(drops, int(np.clip(el_rx - 1, 0, None).sum()))
             meta.dropped_frames[name] = drops
             same = el == 0
-            near = np.diff(tf) < 0.5 * p  # a duplicate arrives with (nearly) the same timestamp
+            near = dtf < 0.5 * p  # a duplicate arrives with (nearly) the same timestamp
             dup = int(np.count_nonzero(same & near))
             if dup:
                 meta.duplicate_frames[name] = dup
             stuck = int(np.count_nonzero(same & ~near))
             if stuck:  # counter did not advance over a period: sender's counter is stuck
                 meta.extra.setdefault("counter_stuck", {})[name] = stuck
-        br = _bracket(tf, tg, thr(name), p, hold)
-        meta.interpolated_samples[group] = int(np.count_nonzero(br.bridged))
-        meta.gaps.extend(_gap_list(group, tf, thr(name), 0.0))
+        br = _bracket(tf, tg, thr(name), p, hold, dtf)
+        meta.interpolated_samples[group] = br.bridged
+        meta.gaps.extend(_gap_list(group, tf, thr(name), 0.0, dtf))
         cols[f"valid_{group}"] = br.valid
         return br
 
@@ -360,8 +428,9 @@ def frames_to_telemetry(
         if len(pos_c):
             unwrap_last[key] = (float(tf[-1] + t0), float(pos_c[-1]))
         pos = mc.direction * (pos_c * sig["position"].scale - mc.zero_rad)
-        vel = mc.direction * raw["velocity"] * sig["velocity"].scale
-        cur = mc.direction * raw["current"] * sig["current"].scale
+        # raw counts may be narrow ints: the sign goes on the float scale (exact either way)
+        vel = raw["velocity"] * (mc.direction * sig["velocity"].scale)
+        cur = raw["current"] * (mc.direction * sig["current"].scale)
         temp = raw["temperature"] * sig["temperature"].scale + sig["temperature"].offset
         d = {
             "pos": _interp(tf, pos, tg, br),
@@ -373,7 +442,7 @@ def frames_to_telemetry(
         cols[f"vel_{m}_radps"] = d["vel"]
         cols[f"current_{m}_a"] = d["cur"]
         tmp = _hold(tf, temp, tg, br=br)
-        tmp[~br.valid] = np.nan
+        tmp[br.invalid] = np.nan
         cols[f"temp_{m}_c"] = tmp
 
     def pair(a: str, b: str, q: str, op: str) -> np.ndarray:
@@ -405,7 +474,7 @@ def frames_to_telemetry(
         tau = profile.motors[m].direction * (raw["torque"] * s.scale + s.offset)
         tau = np.where(raw["mode"] == 0, 0.0, tau)  # mode off: no torque whatever the field says
         v = _hold(tf, tau, tg, br=br)
-        v[~br.valid] = np.nan
+        v[br.invalid] = np.nan
         cmd[m] = v
         cols[f"tau_cmd_{m}_nm"] = v
     if "hip_left" in cmd and "hip_right" in cmd:
@@ -418,7 +487,7 @@ def frames_to_telemetry(
         tf, raw = msgs["ControllerState"]
         br = account("ControllerState", "state", tf, raw, hold=True)
         for col, sig_name in (("mode", "mode"), ("body", "body"), ("armed", "armed")):
-            e = raw[sig_name]
+            e = np.asarray(raw[sig_name], np.int64)
             s_lay = lay["ControllerState"].signals[sig_name]
             lo = 0 if s_lay.minimum is None else s_lay.minimum
             hi = 127 if s_lay.maximum is None else min(s_lay.maximum, 127)
@@ -429,13 +498,13 @@ def frames_to_telemetry(
                 )
                 e = np.where(bad, -1, e)
             v = _hold(tf, e, tg, -1, br=br)
-            v[~br.valid] = -1
+            v[br.invalid] = -1
             cols[col] = v.astype(np.int8)
         st = unwrap_at(raw["stride"], STRIDE_MODULUS, tf + t0, hints.get("ControllerState.stride"))
         if len(st):
             unwrap_last["ControllerState.stride"] = (float(tf[-1] + t0), float(st[-1]))
         v = _hold(tf, st, tg, -1, br=br)
-        v[~br.valid] = -1
+        v[br.invalid] = -1
         cols["stride_counter"] = v.astype(np.int64)
     if "ControllerTargets" in msgs:
         tf, raw = msgs["ControllerTargets"]
@@ -447,17 +516,17 @@ def frames_to_telemetry(
             ("target_speed_cmd_mps", "target_speed"),
         ):
             v = _hold(tf, raw[s] * sig[s].scale + sig[s].offset, tg, br=br)
-            v[~br.valid] = np.nan
+            v[br.invalid] = np.nan
             cols[col] = v
     if "Health" in msgs:
         tf, raw = msgs["Health"]
         br = account("Health", "health", tf, raw, hold=True)
         sig = lay["Health"].signals
         v = _hold(tf, raw["battery"] * sig["battery"].scale, tg, br=br)
-        v[~br.valid] = np.nan
+        v[br.invalid] = np.nan
         cols["battery_v"] = v
         f = _hold(tf, raw["faults"], tg, -1, br=br)
-        f[~br.valid] = -1
+        f[br.invalid] = -1
         cols["faults"] = f.astype(np.int32)
 
     # ---- gains in force: GainReport, and GainAck of applied/clamped changes
@@ -556,7 +625,7 @@ def signals_to_telemetry(
             cols[name] = _interp(t, v, tg, br)
         else:
             h = _hold(t, v, tg, -1)
-            h[~br.valid] = -1
+            h[br.invalid] = -1
             cols[name] = h.astype(c.dtype)
         valid_all[name] = br.valid
         meta.frame_counts[name] = len(t)
