@@ -13,6 +13,9 @@ runs after the frame's style, layout, paint and commit). Per window:
   updates the browser coalesced into one frame count once;
 - **frame-to-browser latency**: render time minus T, p50/p95 (target p95 <= 100 ms); both clocks
   are this machine's; the server side (T's age when the batch was built) is reported beside it;
+- **page main thread**: the share of the window the page's main thread spent in tasks (Chrome's
+  ``Performance.getMetrics`` TaskDuration) and that time per rendered update: a figure of the
+  page's own cost, less dependent on other load than the rates;
 - **demo CPU**: CPU seconds of the demo process and its children (the figure worker) from
   /proc over the same interval, in cores (target <= 1, the browser not counted).
 
@@ -34,6 +37,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -93,6 +97,35 @@ GL_COUNTER = """
 """
 
 
+ARRIVAL_HOOK = """
+(() => {
+  // when each "newest frame: T" update reaches the page's main thread from viser's websocket
+  // worker (before React applies it): splits the latency into transport and page work
+  window.__arrivals = {};
+  const rx = /newest frame: (\\d+\\.\\d+) \\(unix s\\)/;
+  const W = window.Worker;
+  const Hooked = function (...args) {
+    const w = new W(...args);
+    // registered before viser's own onmessage handler, so it runs first
+    w.addEventListener('message', (ev) => {
+      const now = Date.now() / 1000;
+      const msgs = (ev.data && ev.data.messages) || [];
+      for (const m of msgs) {
+        const c = m && m.updates && m.updates._markdown;
+        if (typeof c === 'string') {
+          const r = rx.exec(c);
+          if (r) window.__arrivals[r[1]] = now;
+        }
+      }
+    });
+    return w;
+  };
+  Hooked.prototype = W.prototype;
+  window.Worker = Hooked;
+})();
+"""
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -118,6 +151,12 @@ def tree_cpu_s(pid: int) -> float:
     return total / tick
 
 
+def main_thread_s(cdp: Any) -> float:
+    """CPU time the page's main thread has spent in tasks so far (Chrome's TaskDuration, s)."""
+    metrics = cdp.send("Performance.getMetrics")["metrics"]
+    return next(m["value"] for m in metrics if m["name"] == "TaskDuration")
+
+
 def percentile(v: list[float], q: float) -> float:
     s = sorted(v)
     return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
@@ -125,7 +164,7 @@ def percentile(v: list[float], q: float) -> float:
 
 def _window(marks: list, c0: float, c1: float, w0: float, w1: float) -> dict[str, float]:
     """The figures of one measurement window from its marks and CPU readings."""
-    if len(marks) < 2:
+    if len(marks) < 2 or marks[-1][4] <= marks[0][4]:
         return {
             "rate": 0.0,
             "p50": float("nan"),
@@ -147,6 +186,18 @@ def _window(marks: list, c0: float, c1: float, w0: float, w1: float) -> dict[str
         "pushed": (marks[-1][1] - marks[0][1]) / (w1 - w0),
         "cores": (c1 - c0) / (w1 - w0),
     }
+
+
+def _arrivals(marks: list, arrivals: dict[str, float]) -> dict[str, float]:
+    """T's age when its update reached the page's main thread (transport: server, socket, worker)."""
+    ages = []
+    for m in marks:
+        a = arrivals.get(f"{m[0]:.3f}")
+        if a is not None:
+            ages.append(1000.0 * (a - m[0]))
+    if not ages:
+        return {"main_p50": float("nan"), "main_p95": float("nan")}
+    return {"main_p50": percentile(ages, 50), "main_p95": percentile(ages, 95)}
 
 
 def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
@@ -183,17 +234,34 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
                 b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
                 page = b.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
                 page.add_init_script(GL_COUNTER)
+                page.add_init_script(ARRIVAL_HOOK)
                 page.goto(f"http://127.0.0.1:{port}")
                 page.get_by_text("newest frame:").first.wait_for(timeout=60_000)
                 time.sleep(3.0)  # warm-up: first analysis, figure worker start
                 page.evaluate(OBSERVER)
+                cdp = page.context.new_cdp_session(page)
+                cdp.send("Performance.enable")
                 for _ in range(repeats):
-                    page.evaluate("() => { window.__marks = []; window.__gl = 0; }")
+                    page.evaluate(
+                        "() => { window.__marks = []; window.__gl = 0; window.__arrivals = {}; }"
+                    )
                     c0, w0 = tree_cpu_s(proc.pid), time.monotonic()
+                    m0 = main_thread_s(cdp)
                     time.sleep(seconds)
                     c1, w1 = tree_cpu_s(proc.pid), time.monotonic()
-                    marks, gl = page.evaluate("() => [window.__marks, window.__gl]")
-                    wins.append({**_window(marks, c0, c1, w0, w1), "scene": gl / (w1 - w0)})
+                    m1 = main_thread_s(cdp)
+                    marks, gl, arr = page.evaluate(
+                        "() => [window.__marks, window.__gl, window.__arrivals]"
+                    )
+                    wins.append(
+                        {
+                            **_window(marks, c0, c1, w0, w1),
+                            "scene": gl / (w1 - w0),
+                            "main_busy": (m1 - m0) / (w1 - w0),
+                            "main_ms_per_update": 1000.0 * (m1 - m0) / max(1, len(marks)),
+                            **_arrivals(marks, arr),
+                        }
+                    )
                 b.close()
         finally:
             proc.terminate()
@@ -216,7 +284,9 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
             target=">= 20",
             passed=rate >= 20,
             spread=rng("rate", "{:.1f}"),
-            note=f"rendered frames showing new data (charts and text); the 3-D view rendered "
+            note=f"rendered frames showing new data (charts and text); the page's main thread "
+            f"was busy {100 * med('main_busy'):.0f} % of the time, "
+            f"{med('main_ms_per_update'):.0f} ms per rendered update; the 3-D view rendered "
             f"{med('scene'):.1f} frames/s; the server pushed {med('pushed'):.1f} updates/s; "
             f"load average {load:.1f}",
         ),
@@ -227,7 +297,8 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
             target="<= 100",
             passed=p95 <= 100,
             spread=rng("p95"),
-            note=f"p50 {med('p50'):.0f} ms; to the DOM change p95 {med('dom_p95'):.0f} ms; "
+            note=f"p50 {med('p50'):.0f} ms; to the page's main thread p50 {med('main_p50'):.0f} / "
+            f"p95 {med('main_p95'):.0f} ms; to the DOM change p95 {med('dom_p95'):.0f} ms; "
             f"server side (sample age when the batch was built) p50 {med('server_p50'):.0f} / "
             f"p95 {med('server_p95'):.0f} ms",
         ),

@@ -1,11 +1,12 @@
 """The live dashboard: scene, time series, template panel, health, trial markers.
 
 Shared (broadcast) views only: every browser sees the same plots, drawn from telemetry and the
-analysis code, never from frames. A background thread updates the time series at ``rate_hz``
-(25 Hz by default) when new rows exist, the 3-D scene on every ``scene_every``-th of those updates
-(every one by default; see docs/webui.md, Performance), health twice a second
-and the analysis panels every ``analysis_period_s``. Each tick's messages go out as one batch
-(``server.atomic()``), so the browser draws them in one frame.
+analysis code, never from frames. A background thread updates the time series and the 2-D
+robot drawing (:mod:`jerboa_lab.webui.sagittal`) at ``rate_hz`` (25 Hz by default) when new
+rows exist, the 3-D scene only every ``scene_period_s`` or on request (a scene message costs
+the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
+a second and the analysis panels every ``analysis_period_s``. Each tick's messages go out as
+one batch (``server.atomic()``), so the browser draws them in one frame.
 The per-browser controls live in :mod:`jerboa_lab.webui.gains`.
 
 The feed is anything with ``telemetry_window(seconds) -> Telemetry`` and, optionally,
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from jerboa_lab.model.profile import Profile
-from jerboa_lab.webui import views
+from jerboa_lab.webui import sagittal, views
 from jerboa_lab.webui.app import LabApp
 
 log = logging.getLogger(__name__)
@@ -88,7 +89,7 @@ class Dashboard:
         window_s: float = 5.0,
         rate_hz: float = 25.0,
         max_points: int = 440,
-        scene_every: int = 1,
+        scene_period_s: float = 30.0,
         overlay: Any = None,
         analysis_period_s: float = 2.0,
         analysis_window_s: float = 20.0,
@@ -99,7 +100,8 @@ class Dashboard:
         self.window_s = window_s
         self.period_s = 1.0 / rate_hz
         self.max_points = max_points
-        self.scene_every = max(1, int(scene_every))
+        self.scene_period_s = scene_period_s
+        self._scene_t = -math.inf  # time.monotonic() of the last 3-D scene update
         self.overlay = overlay
         self.analysis_period_s = analysis_period_s
         self.analysis_window_s = analysis_window_s
@@ -132,6 +134,17 @@ class Dashboard:
         panel = gui.add_panel()
         with panel.add_tab("Live"):
             self.stale_md = gui.add_markdown("*waiting for data…*")
+            # The live robot, drawn as SVG in the panel (see the module docstring).
+            self.robot_html = gui.add_html(self._robot_placeholder())
+            gui.add_markdown(
+                "<small>The robot from its right side, following the hip: body pitched by φ1, "
+                "leg to the toe (shortened while compressed), tail, hip path over the last "
+                f"{TRACE_S:.0f} s; red: the simulator's ghost of this stride. The 3-D view is "
+                f"a snapshot, refreshed every {self.scene_period_s:g} s or on request (each "
+                "refresh costs a browser without a GPU a quarter second of 3-D rendering).</small>"
+            )
+            self.scene_button = gui.add_button("Refresh 3-D view")
+            self.scene_button.on_click(lambda _e: self.request_scene())
             self.plots: dict[str, Any] = {}
             for key, (title, series) in PLOTS.items():
                 self.plots[key] = self._uplot(gui, title, series)
@@ -192,6 +205,15 @@ class Dashboard:
         del p
 
     @staticmethod
+    def _robot_placeholder() -> str:
+        v = sagittal.SagittalView()
+        return (
+            f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {v.width_px} {v.height_px}" '
+            'width="100%" style="display:block;background:#fbfbfb"><text x="8" y="18" '
+            'font-size="14" font-family="sans-serif" fill="#444">waiting for data…</text></svg>'
+        )
+
+    @staticmethod
     def _ticks(x_now: float) -> np.ndarray:
         xs = np.arange(-GROUND_HALF_M, GROUND_HALF_M + 1e-9, 0.1) - (x_now % 0.1)
         pts = np.zeros((xs.size, 2, 3), np.float32)
@@ -247,6 +269,10 @@ class Dashboard:
                 self.last_gain_change_t = float(payload["t_unix"] - t0)
         if kind in ("gain", "refused", "estop", "estop_release", "arm", "disarm"):
             self.mark(f"control_{kind}", payload)
+
+    def request_scene(self) -> None:
+        """Redraw the 3-D scene at the next page update (the Refresh 3-D view button)."""
+        self._scene_t = -math.inf
 
     # ------------------------------------------------------------------ loop
     def start(self) -> Dashboard:
@@ -308,12 +334,16 @@ class Dashboard:
         redraw = len(tel) > 0 and (newest != self._plotted_t or stale != self._stale)
         with srv.atomic():  # one batch of messages per tick, drawn in one browser frame
             if redraw:
-                # The 3-D view is the costly part of a browser frame (a WebGL render, and with
-                # software compositing a read-back of the whole canvas): it is redrawn on every
-                # ``scene_every``-th update, the charts and text on every one.
-                if self.updates % self.scene_every == 0 or stale != self._stale:
+                # The 3-D view is the costly part of a browser frame (each scene message starts
+                # 250 ms of WebGL renders, and with software compositing a read-back of the whole
+                # canvas per render): it is refreshed every ``scene_period_s`` (and when the page
+                # turns stale or live); the 2-D robot, the charts and the text on every update.
+                mono = time.monotonic()
+                if mono - self._scene_t >= self.scene_period_s or stale != self._stale:
+                    self._scene_t = mono
                     self._update_scene(tel, stale)
                 self._plotted_t = newest
+                self._update_robot(tel, stale)
                 self._update_plots(tel)
                 self.updates += 1
                 self.clock_md.content = (
@@ -324,6 +354,8 @@ class Dashboard:
                 self._stale = stale
                 age = "" if newest is None else f" for {now - newest:.1f} s"
                 self.stale_md.content = f"### ⚠ STALE — no data{age}" if stale else "**live**"
+        if redraw:
+            srv.flush()  # send the batch now, not at the end of viser's 16 ms send window
         if now - self._last_health >= 0.5:
             self._last_health = now
             stats = self.feed.stats() if hasattr(self.feed, "stats") else None
@@ -374,6 +406,20 @@ class Dashboard:
                 )
                 self.ghost_leg.visible = True
                 self.ghost_body.visible = True
+
+    def _update_robot(self, tel: Any, stale: bool) -> None:
+        """The 2-D robot drawing: newest sample, hip trace, ghost."""
+        row = views.last_row(tel)
+        if row is None:
+            return
+        t = tel.t
+        i0 = int(np.searchsorted(t, t[-1] - TRACE_S))
+        idx = i0 + views.decimate_index(len(t) - i0, 240)
+        trace = np.column_stack([tel.columns["x_m"][idx], tel.columns["z_m"][idx]])
+        ghost = self.overlay.ghost(tel) if self.overlay is not None else None
+        self.robot_html.content = sagittal.sagittal_svg(
+            row, self.profile, trace_xz=trace, ghost=ghost, stale=stale
+        )
 
     def _update_plots(self, tel: Any) -> None:
         s = views.time_series(tel, self.window_s, self.max_points)

@@ -144,6 +144,25 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         assert z[0][-1] == 0.0 and np.nanmax(z[1]) < 0.2
         assert "newest frame:" in dash.clock_md.content
         assert dash.body.position[2] == pytest.approx(z[1][-1], abs=0.01)
+        # the 2-D robot is drawn in the same update: its hip at the newest height
+        import xml.etree.ElementTree as ET
+
+        from jerboa_lab.webui.sagittal import SagittalView
+
+        leg = ET.fromstring(dash.robot_html.content).find(".//*[@id='leg']")
+        _, hip_z = SagittalView().world(float(leg.get("x1")), float(leg.get("y1")))
+        assert hip_z == pytest.approx(z[1][-1], abs=0.01)
+        # the 3-D scene is a snapshot: not redrawn by the next update, redrawn when asked
+        dash.body.position = (0.0, 0.0, -1.0)
+        n = dash.updates
+        time.sleep(0.2)
+        dash.update()
+        assert dash.updates == n + 1  # a real page update (new rows)...
+        assert dash.body.position[2] == -1.0  # ...that left the 3-D scene alone
+        dash.request_scene()
+        time.sleep(0.2)
+        dash.update()
+        assert dash.body.position[2] == pytest.approx(dash.plots["height"].data[1][-1], abs=0.01)
         assert dash.stale_md.content == "**live**"
         app.stop()
     finally:
