@@ -6,7 +6,7 @@ Threads (none of them ever waits on another's work):
   preallocated ring buffer (one ``struct.pack_into``). Nothing else happens on this thread, so a
   slow consumer can never make it miss frames from the interface. If the ring is full the frame is
   counted as ``overflow`` (reported in :meth:`LiveBusSource.stats`), never waited for.
-- **pump**: every ``batch_interval_s`` (20 ms) it takes everything in the ring as one numpy
+- **pump**: every ``batch_interval_s`` (10 ms) it takes everything in the ring as one numpy
   :class:`FrameBatch` (a view of the records, no per-frame Python work), merges the frames this
   host sent, then feeds accounting, the incremental :class:`LiveTelemetry`, the recorder's queue,
   the control-frame listeners and any batch taps.
@@ -273,7 +273,7 @@ class LiveBusSource(Source):
         record_path: str | Path | None = None,
         metadata: Mapping[str, Any] | None = None,
         ring_frames: int = 1 << 20,
-        batch_interval_s: float = 0.02,
+        batch_interval_s: float = 0.01,
         telemetry: bool = True,
         telemetry_update_s: float = 0.25,
         rx_poll_s: float = 0.001,

@@ -670,7 +670,7 @@ class LiveTelemetry:
         t0_unix: float | None = None,
         *,
         keep_s: float = 120.0,
-        latency_s: float = 0.02,
+        latency_s: float = 0.008,
         margin_s: float = 0.05,
         source: str = "live",
     ):
