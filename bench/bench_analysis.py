@@ -3,8 +3,10 @@
 1. One core: segmentation + template coordinates + stride table of one hour of telemetry
    (a 60 s simulated point-mass log, through its CAN frames and frames_to_telemetry, tiled to an
    hour: about 13,000 strides). Target <= 2 s.
-2. Process pool: ``jerboa-lab strides`` on 20 MCAP files of 10 minutes each with --jobs 1 and
-   --jobs 2 (load + analysis per file). Target speed-up >= 1.7x on 2 cores.
+2. Process pool: the real ``jerboa-lab strides FOLDER -o out.parquet`` CLI (a fresh process:
+   imports, pool, load + analysis per file, Parquet, verdicts) on 20 MCAP files of 10 minutes
+   each with --jobs 1 and --jobs 2, interleaved with a pure-numpy control in 1 and 2
+   processes. Target speed-up >= 1.7x on 2 cores.
 
 usage: python bench/bench_analysis.py [--part 1|2|all] [--files 20] [--minutes 10] [--repeat 3]
        [--dir /dev/shm]
@@ -96,32 +98,93 @@ def _write_files(folder: Path, n_files: int, minutes: float) -> list[Path]:
     return paths
 
 
+def _cli(folder: Path, jobs: int, out: Path) -> tuple[float, float]:
+    """One real ``jerboa-lab strides FOLDER -o OUT --jobs N`` (a fresh interpreter, as a user
+    runs it: start-up, imports, pool, tables, Parquet, verdicts): wall and CPU seconds (the
+    CLI and its workers)."""
+    import resource
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "jerboa_lab", "strides", str(folder), "-o", str(out)]
+    cmd += ["--jobs", str(jobs), "--no-progress"]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr[-500:]}")
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return wall, cpu
+
+
+_STARTUP = """
+import time
+t0 = time.perf_counter()
+from jerboa_lab.analysis import batch
+batch._preload()
+t1 = time.perf_counter()
+with batch.open_pool(2, 2) as ex:
+    t2 = time.perf_counter()
+    ex.submit(int).result()
+    t3 = time.perf_counter()
+t4 = time.perf_counter()
+print(t1 - t0, t3 - t2, t4 - t3)
+"""
+
+
+def pool_startup() -> dict[str, float]:
+    """Fixed costs of a pool in a fresh interpreter: importing the job's modules (once, before
+    the fork), forking 2 workers + a first round trip, and shutting them down."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _STARTUP], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(done.stderr[-500:])
+    imports, first, stop = (float(v) for v in done.stdout.split())
+    print(
+        f"pool fixed costs: imports {imports:.2f} s, fork 2 workers + first task {first * 1e3:.0f} ms,"
+        f" shut down {stop * 1e3:.0f} ms"
+    )
+    return {"imports": imports, "first": first, "stop": stop}
+
+
 def part2(
     n_files: int, minutes: float, repeat: int = 2, where: str | None = None
-) -> tuple[float, float]:
-    from jerboa_lab.analysis.batch import StrideJob, run_pool
+) -> dict[str, float]:
+    """``jerboa-lab strides`` --jobs 1 and --jobs 2 on the same files, interleaved with the
+    control (best of ``repeat`` each: the machine is shared); the two tables must agree."""
+    import pandas as pd
 
     folder = Path(where or tempfile.gettempdir()) / f"jerboa_bench_{n_files}x{minutes:g}min"
     folder.mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    paths = _write_files(folder, n_files, minutes)
+    _write_files(folder, n_files, minutes)
     print(
         f"{n_files} files of {minutes:g} min in {folder} ({time.perf_counter() - t0:.0f} s to write)"
     )
-    times: dict[int, float] = {1: np.inf, 2: np.inf}
-    for _ in range(repeat):  # interleaved, best of: the machine is shared
-        for jobs in (1, 2):
-            t0 = time.perf_counter()
-            res = run_pool(paths, StrideJob(), jobs=jobs, progress=False)
-            times[jobs] = min(times[jobs], time.perf_counter() - t0)
-            n = sum(len(r.table) for r in res if r.table is not None)
-            errs = [r.error for r in res if r.error]
-            print(
-                f"  --jobs {jobs}: {time.perf_counter() - t0:.1f} s, {n:,} strides"
-                + (f", errors: {errs[:2]}" if errs else "")
-            )
-    print(f"part 2: speed-up --jobs 2 vs 1: {times[1] / times[2]:.2f}x (target >= 1.7x)")
-    return times[1], times[2]
+    best: dict[str, float] = {f"pool_{k}": v for k, v in pool_startup().items()}
+    with tempfile.TemporaryDirectory() as tmp:
+        outs = {j: Path(tmp) / f"strides_j{j}.parquet" for j in (1, 2)}
+        for _ in range(repeat):
+            ctl = control()
+            best["control"] = max(best.get("control", 0.0), ctl)
+            for jobs in (1, 2):
+                wall, cpu = _cli(folder, jobs, outs[jobs])
+                if wall < best.get(f"wall{jobs}", np.inf):
+                    best[f"wall{jobs}"], best[f"cpu{jobs}"] = wall, cpu
+                print(f"  strides --jobs {jobs}: {wall:.2f} s wall, {cpu:.2f} s CPU")
+        t1, t2 = pd.read_parquet(outs[1]), pd.read_parquet(outs[2])
+        pd.testing.assert_frame_equal(t1, t2)  # the same table whatever the pool
+        best["strides"] = float(len(t1))
+    print(
+        f"part 2: {len(t1):,} strides; --jobs 1 {best['wall1']:.2f} s wall ({best['cpu1']:.2f} s "
+        f"CPU), --jobs 2 {best['wall2']:.2f} s wall ({best['cpu2']:.2f} s CPU): speed-up "
+        f"{best['wall1'] / best['wall2']:.2f}x (target >= 1.7x; control {best['control']:.2f}x)"
+    )
+    return best
 
 
 def _sort_work(_: int) -> float:
@@ -154,8 +217,8 @@ def run(repeats: int = 5, n_files: int = 20, minutes: float = 10.0) -> list:
     from common import Result
 
     wall, cpu, n = part1(max(1, repeats))
-    t1, t2 = part2(n_files, minutes, repeat=max(1, min(repeats, 2)))
-    ctl = control()
+    b = part2(n_files, minutes, repeat=max(1, min(repeats, 3)))
+    t1, t2 = b["wall1"], b["wall2"]
     return [
         Result(
             name=f"analysis of one hour of telemetry ({n:,} strides), one core",
@@ -166,14 +229,19 @@ def run(repeats: int = 5, n_files: int = 20, minutes: float = 10.0) -> list:
             note=f"best of {repeats}; wall {wall:.2f} s",
         ),
         Result(
-            name=f"strides --jobs 2 vs --jobs 1, {n_files} files of {minutes:g} min",
+            name=f"jerboa-lab strides --jobs 2 vs --jobs 1, {n_files} files of {minutes:g} min",
             ours=t1 / t2,
             unit="x speed-up",
-            reference=ctl,
-            reference_name="pure numpy job in 2 vs 1 processes on this machine now",
+            reference=b["control"],
+            reference_name="pure numpy job in 2 vs 1 processes on this machine, same run",
             target=">= 1.7x",
             passed=t1 / t2 >= 1.7,
-            note=f"--jobs 1 {t1:.1f} s, --jobs 2 {t2:.1f} s (best of interleaved runs)",
+            note=(
+                f"the real CLI to Parquet with verdicts, {b['strides']:,.0f} strides; --jobs 1 "
+                f"{t1:.2f} s wall / {b['cpu1']:.2f} s CPU, --jobs 2 {t2:.2f} s wall / "
+                f"{b['cpu2']:.2f} s CPU (best of interleaved runs); pool fixed costs: imports "
+                f"{b['pool_imports']:.2f} s, fork + first task {b['pool_first'] * 1e3:.0f} ms"
+            ),
         ),
     ]
 
@@ -195,7 +263,7 @@ def main() -> None:
     a = ap.parse_args()
     if a.part in ("1", "all"):
         part1(a.repeat)
-    if a.part in ("control", "all"):
+    if a.part == "control":
         control()
     if a.part in ("2", "all"):
         part2(a.files, a.minutes, a.repeat, a.dir)

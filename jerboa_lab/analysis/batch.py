@@ -8,15 +8,20 @@ that DuckDB or pandas can query.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import glob
 import os
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from jerboa_lab.errors import ConfigError, InputFormatError, JerboaError
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor, ProcessPoolExecutor
 
 __all__ = [
     "LOG_SUFFIXES",
@@ -24,6 +29,11 @@ __all__ = [
     "FileResult",
     "expand_inputs",
     "analyze_file",
+    "ANALYSIS_COLUMNS",
+    "analysis_columns",
+    "load_for_analysis",
+    "WORKER_MODULES",
+    "open_pool",
     "run_pool",
     "run_dask",
     "write_table",
@@ -54,6 +64,7 @@ class StrideJob:
     align: str | None = None  # also resample strides for averages: "phase" or "time"
     samples: int = 100  # grid points (per phase, or over t_max)
     t_max: float = 1.0  # time alignment window, s (trimmed later to the strides' length)
+    csv_rows: bool = False  # also format the table as CSV rows in the worker (see write_table)
 
 
 @dataclass
@@ -66,6 +77,7 @@ class FileResult:
     leg_fit: dict[str, float] | None = None
     duration_s: float = 0.0
     samples: Any = None  # StrideSamples, for reports
+    csv: str | None = None  # the table as CSV rows without header (StrideJob.csv_rows)
 
 
 def _is_log(p: Path) -> bool:
@@ -119,6 +131,8 @@ def analyze_telemetry(tel: Any, job: StrideJob, name: str) -> FileResult:
 
     a = analyze(tel, job.profile, events=job.events, fit_leg=job.fit_leg, file=name)
     r = FileResult(name, a.table, "", a.leg_fit, float(tel.duration_s))
+    if job.csv_rows:  # formatting floats is most of a CSV's cost: done here, in parallel
+        r.csv = a.table.to_csv(index=False, header=False)
     if job.align:
         from jerboa_lab.analysis.averages import stride_samples
 
@@ -126,13 +140,46 @@ def analyze_telemetry(tel: Any, job: StrideJob, name: str) -> FileResult:
     return r
 
 
+ANALYSIS_COLUMNS: tuple[str, ...] = (
+    "t_s", "valid", "x_m", "z_m", "xdot_mps", "zdot_mps", "phi1_rad", "phi1dot_radps",
+    "phi2_rad", "phi2dot_radps", "theta1_rad", "theta1dot_radps", "tau_tail_nm",
+    "td_angle_cmd_rad", "mode", "body",
+)  # fmt: skip
+"""The telemetry columns the stride analysis reads (plus every ``gain_*``): a loader that can
+convert only some columns (commands, health, temperatures are not needed) is asked for these."""
+
+
+def analysis_columns() -> tuple[str, ...]:
+    """:data:`ANALYSIS_COLUMNS` and the gain columns."""
+    from jerboa_lab.model.profile import GAIN_NAMES
+
+    return ANALYSIS_COLUMNS + tuple(f"gain_{g}" for g in GAIN_NAMES)
+
+
+@functools.cache
+def _load_takes_columns() -> bool:
+    import inspect
+
+    from jerboa_lab.ingest import load
+
+    return "columns" in inspect.signature(load).parameters
+
+
+def load_for_analysis(path: str | Path, profile: Any = None) -> Any:
+    """The telemetry table of a log for the stride analysis: only :func:`analysis_columns`
+    when the loader supports ``columns=`` (less to decode and align per file), else all."""
+    import jerboa_lab
+
+    if _load_takes_columns():
+        return jerboa_lab.load(path, profile=profile, columns=analysis_columns())
+    return jerboa_lab.load(path, profile=profile)
+
+
 def analyze_file(path: str | Path, job: StrideJob = StrideJob()) -> FileResult:
     """Load one log and build its stride table. Errors come back in ``error``, never raised, so
     one broken file does not stop a batch."""
     try:
-        import jerboa_lab
-
-        tel = jerboa_lab.load(path, profile=job.profile)
+        tel = load_for_analysis(path, job.profile)
         return analyze_telemetry(tel, job, str(path))
     except JerboaError as e:
         return FileResult(str(path), None, str(e))
@@ -146,6 +193,82 @@ def _progress(total: int, enabled: bool, desc: str) -> Any:
     return tqdm(total=total, desc=desc, unit="file", disable=not enabled, file=sys.stderr)
 
 
+WORKER_MODULES: tuple[str, ...] = (
+    "jerboa_lab.analysis.strides",
+    "jerboa_lab.ingest.mcapfmt",
+    "jerboa_lab.ingest.canlog",
+    "jerboa_lab.model.convert",
+    "pandas",
+    "scipy.signal",  # the smoothing filters of the conversion and the leg fit
+)
+"""What the per-file job imports: loaded once in the parent before the workers fork (or in the
+forkserver), so no worker pays the ~1 s of imports again and the parent has them for the
+steps after the pool (stacking, writing, verdicts)."""
+
+
+def _preload() -> None:
+    import importlib
+
+    for name in WORKER_MODULES:
+        # an optional reader missing: the job reports it per file
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
+
+
+def _start_method(requested: str | None) -> str:
+    """fork on Linux when this process runs no other thread (workers inherit the preloaded
+    modules), else forkserver; spawn elsewhere."""
+    import threading
+
+    if requested:
+        return requested
+    if not sys.platform.startswith("linux"):
+        return "spawn"
+    return "fork" if threading.active_count() == 1 else "forkserver"
+
+
+@contextlib.contextmanager
+def open_pool(
+    jobs: int | None, n_tasks: int, *, mp_context: str | None = None
+) -> Iterator[ProcessPoolExecutor | None]:
+    """A process pool of ``min(jobs, n_tasks)`` workers for :func:`run_pool` and whatever runs
+    after it (the verdicts' template predictions); ``None`` when one process does it all.
+
+    Workers are forked with the job's modules already imported (see :data:`WORKER_MODULES`)
+    and are shut down on exit.
+    """
+    jobs = jobs or os.cpu_count() or 1
+    workers = min(jobs, n_tasks)
+    if workers <= 1:
+        yield None
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    method = _start_method(mp_context)
+    ctx = mp.get_context(method)
+    if method == "forkserver":
+        ctx.set_forkserver_preload(list(WORKER_MODULES))
+    elif method == "fork":
+        _preload()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        yield ex
+
+
+def _largest_first(paths: Sequence[str | Path]) -> list[int]:
+    """Indices of ``paths`` by decreasing file size: the longest jobs start first, so no worker
+    is left with a long file while the others idle at the end (LPT scheduling)."""
+
+    def size(p: str | Path) -> int:
+        try:
+            return os.stat(p).st_size
+        except OSError:
+            return 0
+
+    sizes = [size(p) for p in paths]
+    return sorted(range(len(paths)), key=lambda i: -sizes[i])
+
+
 def run_pool(
     paths: Sequence[str | Path],
     job: StrideJob = StrideJob(),
@@ -154,40 +277,37 @@ def run_pool(
     progress: bool = True,
     worker: Callable[[str | Path, StrideJob], FileResult] = analyze_file,
     mp_context: str | None = None,
+    executor: Executor | None = None,
 ) -> list[FileResult]:
-    """Run the per-file job over ``paths`` in ``jobs`` processes (default: all cores), in order.
+    """Run the per-file job over ``paths`` in ``jobs`` processes (default: all cores); results
+    in the order of ``paths``.
 
-    On Linux the workers are forked when this process runs no other thread (they inherit the
-    imported modules, so they start at once and callers need no ``__main__`` guard), else they
-    come from a forkserver that preloads the analysis; elsewhere they are spawned.
+    ``executor`` (from :func:`open_pool`) reuses a pool the caller keeps for later steps;
+    otherwise one is opened and closed here. On Linux the workers are forked when this process
+    runs no other thread (they inherit the imported modules, so they start at once and callers
+    need no ``__main__`` guard), else they come from a forkserver that preloads the analysis;
+    elsewhere they are spawned. Files are handed out largest first.
     """
-    jobs = jobs or os.cpu_count() or 1
-    results: list[FileResult | None] = [None] * len(paths)
-    if jobs == 1 or len(paths) <= 1:
+    if executor is None:
+        with open_pool(jobs, len(paths), mp_context=mp_context) as ex:
+            if ex is not None:
+                return run_pool(paths, job, progress=progress, worker=worker, executor=ex)
+        results: list[FileResult] = []
         with _progress(len(paths), progress, "strides") as bar:
-            for i, p in enumerate(paths):
-                results[i] = worker(p, job)
+            for p in paths:
+                results.append(worker(p, job))
                 bar.update()
-        return [r for r in results if r is not None]
-    import multiprocessing as mp
-    import threading
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+        return results
+    from concurrent.futures import as_completed
 
-    linux = sys.platform.startswith("linux")
-    method = mp_context or (
-        ("fork" if threading.active_count() == 1 else "forkserver") if linux else "spawn"
-    )
-    ctx = mp.get_context(method)
-    if method == "forkserver":
-        ctx.set_forkserver_preload(["jerboa_lab.analysis.strides", "jerboa_lab.ingest"])
-    with ProcessPoolExecutor(max_workers=min(jobs, len(paths)), mp_context=ctx) as ex:
-        futs = {ex.submit(worker, p, job): i for i, p in enumerate(paths)}
-        # the bar (and its monitor thread) only after the workers exist
-        with _progress(len(paths), progress, "strides") as bar:
-            for f in as_completed(futs):
-                results[futs[f]] = f.result()
-                bar.update()
-    return [r for r in results if r is not None]
+    slots: list[FileResult | None] = [None] * len(paths)
+    futs = {executor.submit(worker, paths[i], job): i for i in _largest_first(paths)}
+    # the bar (and its monitor thread) only after the workers exist
+    with _progress(len(paths), progress, "strides") as bar:
+        for f in as_completed(futs):
+            slots[futs[f]] = f.result()
+            bar.update()
+    return [r for r in slots if r is not None]
 
 
 def concat_results(results: Sequence[FileResult]) -> Any:
@@ -262,13 +382,40 @@ def run_dask(
     return [r for r in results if r is not None]
 
 
-def write_table(df: Any, out: str | Path) -> Path:
-    """Write the stride table: ``.csv``, ``.parquet``, or a folder -> partitioned Parquet by file."""
+def _csv_parts(df: Any, results: Sequence[FileResult] | None) -> list[str] | None:
+    """The workers' CSV rows of the stacked ``df`` in its order, when they are exactly what
+    ``df.to_csv`` would write: every table has ``df``'s columns and dtypes (pandas formats a
+    value by its column's dtype); else None."""
+    if not results:
+        return None
+    parts = [r for r in results if r.table is not None and len(r.table)]
+    if sum(len(r.table) for r in parts) != len(df):
+        return None
+    cols, dtypes = list(df.columns), list(df.dtypes)
+    for r in parts:
+        if r.csv is None or list(r.table.columns) != cols or list(r.table.dtypes) != dtypes:
+            return None
+    return [r.csv for r in parts if r.csv is not None]
+
+
+def write_table(df: Any, out: str | Path, results: Sequence[FileResult] | None = None) -> Path:
+    """Write the stride table: ``.csv``, ``.parquet``, or a folder -> partitioned Parquet by file.
+
+    For ``.csv``, ``results`` whose workers formatted their rows (``StrideJob(csv_rows=True)``)
+    are written as they are, after the header: the same bytes as ``df.to_csv``, formatted in
+    parallel.
+    """
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix == ".csv":
         out.parent.mkdir(parents=True, exist_ok=True)
-        df.to_csv(out, index=False)
+        parts = _csv_parts(df, results)
+        if parts is None:
+            df.to_csv(out, index=False)
+        else:
+            with out.open("w", encoding="utf-8", newline="") as fh:
+                fh.write(df.iloc[:0].to_csv(index=False))
+                fh.writelines(parts)
     elif suffix in (".parquet", ".pq"):
         out.parent.mkdir(parents=True, exist_ok=True)
         df.to_parquet(out, index=False)

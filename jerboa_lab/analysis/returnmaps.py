@@ -11,9 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor, Future
 
 __all__ = [
     "TEMPLATE_MAPS",
@@ -21,7 +24,9 @@ __all__ = [
     "consecutive_pairs",
     "fit_affine_map",
     "bootstrap_map",
+    "bootstrap_maps",
     "template_predictions",
+    "submit_predictions",
     "template_return_maps",
     "format_verdicts",
 ]
@@ -98,18 +103,69 @@ def consecutive_pairs(
     return i, i + 1
 
 
+def _normal_equations(x_n: np.ndarray, x_n1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(X^T X, X^T Y)`` of the affine least-squares problem, X = [x_n, 1], Y = x_n1."""
+    x = np.concatenate([x_n, np.ones(x_n.shape[:-1] + (1,))], axis=-1)
+    xt = np.swapaxes(x, -1, -2)
+    return xt @ x, xt @ x_n1
+
+
+def _solve_normal(xtx: np.ndarray, xty: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` from stacks of normal equations (pinv: a degenerate resample must not raise)."""
+    coef = np.linalg.pinv(xtx) @ xty
+    return np.swapaxes(coef[..., :-1, :], -1, -2), coef[..., -1, :]
+
+
 def fit_affine_map(x_n: np.ndarray, x_n1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares ``x[n+1] = A x[n] + b`` for ``(..., m, d)`` stacks: returns ``(A, b)``.
 
     Vectorised over leading dimensions through the normal equations.
     """
-    x = np.concatenate([x_n, np.ones(x_n.shape[:-1] + (1,))], axis=-1)
-    xtx = np.swapaxes(x, -1, -2) @ x
-    xty = np.swapaxes(x, -1, -2) @ x_n1
-    coef = np.linalg.pinv(xtx) @ xty  # pinv: a degenerate bootstrap resample must not raise
-    a = np.swapaxes(coef[..., :-1, :], -1, -2)
-    b = coef[..., -1, :]
-    return a, b
+    return _solve_normal(*_normal_equations(x_n, x_n1))
+
+
+def _row_products(z_n: np.ndarray, z_n1: np.ndarray) -> np.ndarray:
+    """Per pair, the terms of the normal equations: a resample's ``X^T X`` and ``X^T Y`` (X =
+    [z_n, 1], Y = z_n1) are these rows summed with the resample's counts as weights. Only the
+    upper triangle of ``X^T X`` is kept, less its corner (1 * 1 sums to the number of pairs)."""
+    m, d = z_n.shape
+    x = np.concatenate([z_n, np.ones((m, 1))], axis=1)
+    iu, ju = np.triu_indices(d + 1)
+    xx = x[:, iu[:-1]] * x[:, ju[:-1]]
+    xy = (x[:, :, None] * z_n1[:, None, :]).reshape(m, -1)
+    return np.concatenate([xx, xy], axis=1)
+
+
+def _normal_from_sums(sums: np.ndarray, m: int, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(X^T X, X^T Y)`` stacks from summed :func:`_row_products` of ``m`` pairs."""
+    iu, ju = np.triu_indices(d + 1)
+    nxx = len(iu) - 1
+    xtx = np.empty((len(sums), d + 1, d + 1))
+    xtx[:, iu[:-1], ju[:-1]] = sums[:, :nxx]
+    xtx[:, ju[:-1], iu[:-1]] = sums[:, :nxx]
+    xtx[:, d, d] = m
+    return xtx, sums[:, nxx:].reshape(-1, d + 1, d)
+
+
+def _resampled_sums(rows: np.ndarray, n_boot: int, seed: int, block: int = 1 << 22) -> np.ndarray:
+    """``(n_boot, k)``: for each bootstrap resample of the ``m`` rows, the sum of its rows.
+
+    The resamples are exactly ``default_rng(seed).integers(0, m, size=(n_boot, m))`` (drawn a
+    block of resamples at a time: the same stream), but each is summed through its counts
+    (``bincount``) and one matrix product instead of gathering ``n_boot * m`` rows: memory
+    ``O(block)`` instead of ``O(n_boot m d^2)``, and a few times faster.
+    """
+    m, k = rows.shape
+    rng = np.random.default_rng(seed)
+    out = np.empty((n_boot, k))
+    step = max(1, min(n_boot, block // max(m, 1)))
+    for b0 in range(0, n_boot, step):
+        nb = min(step, n_boot - b0)
+        idx = rng.integers(0, m, size=(nb, m))
+        idx += (np.arange(nb) * m)[:, None]
+        counts = np.bincount(idx.ravel(), minlength=nb * m).reshape(nb, m)
+        out[b0 : b0 + nb] = counts.astype(np.float64) @ rows
+    return out
 
 
 def _fixed_point(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -122,22 +178,25 @@ def _fixed_point(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return np.full(b.shape, np.nan)
 
 
-def bootstrap_map(
+@dataclass
+class _Prepared:
+    """One map's pairs, standardised, before its bootstrap (see :func:`bootstrap_maps`)."""
+
+    rm: ReturnMap
+    mu: np.ndarray
+    sd: np.ndarray
+    rows: np.ndarray  # _row_products of the standardised pairs
+
+
+def _prepare(
     x_n: np.ndarray,
     x_n1: np.ndarray,
-    *,
-    name: str = "",
-    columns: tuple[str, ...] = (),
-    n_boot: int = 1000,
-    ci_level: float = 0.95,
-    min_pairs: int = 8,
-    seed: int = 0,
-) -> ReturnMap:
-    """Fit the map, bootstrap it, and give the verdict.
-
-    stable: the whole CI of the spectral radius is below 1; unstable: above 1; otherwise
-    inconclusive. Fewer than ``min_pairs`` pairs (or no spread in x[n]): not enough strides.
-    """
+    name: str,
+    columns: tuple[str, ...],
+    ci_level: float,
+    min_pairs: int,
+) -> _Prepared | ReturnMap:
+    """The point fit of one map, or its final ReturnMap when there is too little to fit."""
     x_n, x_n1 = np.asarray(x_n, float), np.asarray(x_n1, float)
     d = x_n.shape[1] if x_n.ndim == 2 else 1
     x_n, x_n1 = x_n.reshape(len(x_n), d), x_n1.reshape(len(x_n1), d)
@@ -152,27 +211,32 @@ def bootstrap_map(
         return rm
     zn, zn1 = (x_n - mu) / sd, (x_n1 - mu) / sd
     az, bz = fit_affine_map(zn, zn1)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, m, size=(n_boot, m))
-    abz, bbz = fit_affine_map(zn[idx], zn1[idx])
-
-    def unscale(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # x' = mu + sd z' ; z' = A z + b with z = (x - mu)/sd
-        a_x = a * sd[..., :, None] / sd[..., None, :]
-        b_x = mu + sd * b - a_x @ mu
-        return a_x, b_x
-
-    a, b = unscale(az, bz)
-    ab, bb = unscale(abz, bbz)
+    a, b = _unscale(az, bz, mu, sd)
     eig = np.linalg.eigvals(a)
-    eigb = np.linalg.eigvals(ab)
-    lo_q, hi_q = (1 - ci_level) / 2 * 100, (1 + ci_level) / 2 * 100
-    rad = float(np.max(np.abs(eig)))
-    radb = np.max(np.abs(eigb), axis=-1)
     rm.jacobian, rm.offset = a, b
     rm.fixed_point = _fixed_point(a, b)
     rm.eigenvalues = eig if np.iscomplexobj(eig) and np.any(eig.imag != 0) else eig.real
-    rm.spectral_radius = rad
+    rm.spectral_radius = float(np.max(np.abs(eig)))
+    return _Prepared(rm, mu, sd, _row_products(zn, zn1))
+
+
+def _unscale(
+    a: np.ndarray, b: np.ndarray, mu: np.ndarray, sd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The map in x from the map in z = (x - mu) / sd: x' = mu + sd z', z' = A z + b."""
+    a_x = a * sd[..., :, None] / sd[..., None, :]
+    b_x = mu + sd * b - a_x @ mu
+    return a_x, b_x
+
+
+def _finish(p: _Prepared, sums: np.ndarray) -> ReturnMap:
+    """Intervals and verdict of one map from its resamples' summed normal equations."""
+    rm = p.rm
+    xtx, xty = _normal_from_sums(sums, rm.n_pairs, p.mu.size)
+    ab, bb = _unscale(*_solve_normal(xtx, xty), p.mu, p.sd)
+    eigb = np.linalg.eigvals(ab)
+    lo_q, hi_q = (1 - rm.ci_level) / 2 * 100, (1 + rm.ci_level) / 2 * 100
+    radb = np.max(np.abs(eigb), axis=-1)
     rm.radius_ci = (float(np.nanpercentile(radb, lo_q)), float(np.nanpercentile(radb, hi_q)))
     rm.jacobian_ci = np.nanpercentile(ab, [lo_q, hi_q], axis=0)
     rm.fixed_point_ci = np.nanpercentile(_fixed_point(ab, bb), [lo_q, hi_q], axis=0)
@@ -184,6 +248,63 @@ def bootstrap_map(
     else:
         rm.verdict = "inconclusive"
     return rm
+
+
+def bootstrap_maps(
+    pairs: Mapping[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]],
+    *,
+    n_boot: int = 1000,
+    ci_level: float = 0.95,
+    min_pairs: int = 8,
+    seed: int = 0,
+) -> dict[str, ReturnMap]:
+    """:func:`bootstrap_map` of several maps at once: ``name -> (x_n, x_n1, columns)``.
+
+    Each map gets the resamples ``bootstrap_map`` would draw for it (they depend only on the
+    number of pairs and the seed), so maps with as many pairs share one pass over the draws.
+    """
+    out: dict[str, ReturnMap] = {}
+    by_m: dict[int, list[tuple[str, _Prepared]]] = {}
+    for name, (x_n, x_n1, cols) in pairs.items():
+        p = _prepare(x_n, x_n1, name, tuple(cols), ci_level, min_pairs)
+        if isinstance(p, ReturnMap):
+            out[name] = p
+        else:
+            by_m.setdefault(p.rm.n_pairs, []).append((name, p))
+    for group in by_m.values():
+        rows = np.concatenate([p.rows for _, p in group], axis=1)
+        sums = _resampled_sums(rows, n_boot, seed)
+        k0 = 0
+        for name, p in group:
+            k = p.rows.shape[1]
+            out[name] = _finish(p, sums[:, k0 : k0 + k])
+            k0 += k
+    return {name: out[name] for name in pairs}
+
+
+def bootstrap_map(
+    x_n: np.ndarray,
+    x_n1: np.ndarray,
+    *,
+    name: str = "",
+    columns: tuple[str, ...] = (),
+    n_boot: int = 1000,
+    ci_level: float = 0.95,
+    min_pairs: int = 8,
+    seed: int = 0,
+) -> ReturnMap:
+    """Fit the map, bootstrap it (``n_boot`` resamples of the pairs), and give the verdict.
+
+    stable: the whole CI of the spectral radius is below 1; unstable: above 1; otherwise
+    inconclusive. Fewer than ``min_pairs`` pairs (or no spread in x[n]): not enough strides.
+    """
+    return bootstrap_maps(
+        {name: (x_n, x_n1, columns)},
+        n_boot=n_boot,
+        ci_level=ci_level,
+        min_pairs=min_pairs,
+        seed=seed,
+    )[name]
 
 
 def _median(table: Any, col: str, default: float) -> float:
@@ -223,6 +344,40 @@ def template_predictions(table: Any, profile: Any = None) -> dict[str, np.ndarra
     return out
 
 
+_PREDICTION_COLUMNS = ("valid", "zdot_td", "stance_s", "flight_s")
+
+
+def _prediction_input(g: Any) -> Any:
+    """The columns :func:`template_predictions` reads (a small table to send to a worker)."""
+    keep = [c for c in g.columns if c in _PREDICTION_COLUMNS or str(c).startswith("gain_")]
+    return g[keep]
+
+
+def _safe_predictions(table: Any, profile: Any) -> dict[str, np.ndarray]:
+    try:
+        return template_predictions(table, profile)
+    except Exception:  # predictions are advisory: never block the measured verdict
+        return {}
+
+
+def _groups(table: Any, group_by: str | None) -> list[tuple[str, Any]]:
+    if group_by and group_by in table and len(table):
+        return [(str(k), g) for k, g in table.groupby(group_by, sort=True)]
+    return [("all", table)]
+
+
+def submit_predictions(
+    table: Any, executor: Executor, *, group_by: str | None = "body", profile: Any = None
+) -> dict[str, Future[dict[str, np.ndarray]]]:
+    """Start every group's :func:`template_predictions` on ``executor`` (e.g. the batch's
+    process pool): they integrate the vertical template's stances, and can run while this
+    process writes the table and bootstraps. Pass the result to :func:`template_return_maps`."""
+    return {
+        gname: executor.submit(_safe_predictions, _prediction_input(g), profile)
+        for gname, g in _groups(table, group_by)
+    }
+
+
 def template_return_maps(
     table: Any,
     *,
@@ -231,31 +386,33 @@ def template_return_maps(
     n_boot: int = 1000,
     min_pairs: int = 8,
     maps: Mapping[str, tuple[str, ...]] = TEMPLATE_MAPS,
+    executor: Executor | None = None,
+    predictions: Mapping[str, Future[dict[str, np.ndarray]]] | None = None,
 ) -> dict[str, dict[str, ReturnMap]]:
-    """Every template's return map per group (``group_by`` column, or one group ``all``)."""
-    groups: list[tuple[str, Any]]
-    if group_by and group_by in table and len(table):
-        groups = [(str(k), g) for k, g in table.groupby(group_by, sort=True)]
-    else:
-        groups = [("all", table)]
+    """Every template's return map per group (``group_by`` column, or one group ``all``).
+
+    The templates' predictions come from ``predictions`` (:func:`submit_predictions`), else run
+    on ``executor`` while the bootstraps run here, else in this process.
+    """
+    groups = _groups(table, group_by)
+    pending = dict(predictions or {})
+    if executor is not None and not pending:
+        pending = submit_predictions(table, executor, group_by=group_by, profile=profile)
     out: dict[str, dict[str, ReturnMap]] = {}
     for gname, g in groups:
-        try:
-            pred = template_predictions(g, profile)
-        except Exception:  # predictions are advisory: never block the measured verdict
-            pred = {}
-        res: dict[str, ReturnMap] = {}
+        pairs: dict[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]] = {}
         for name, cols in maps.items():
             if not all(c in g for c in cols):
                 continue
             i0, i1 = consecutive_pairs(g, cols)
             x = g[list(cols)].to_numpy(dtype=float)
-            rm = bootstrap_map(
-                x[i0], x[i1], name=name, columns=cols, n_boot=n_boot, min_pairs=min_pairs
-            )
+            pairs[name] = (x[i0], x[i1], cols)
+        out[gname] = bootstrap_maps(pairs, n_boot=n_boot, min_pairs=min_pairs)
+    for gname, g in groups:
+        fut = pending.get(gname)
+        pred = fut.result() if fut is not None else _safe_predictions(g, profile)
+        for name, rm in out[gname].items():
             rm.predicted_eigenvalues = pred.get(name)
-            res[name] = rm
-        out[gname] = res
     return out
 
 

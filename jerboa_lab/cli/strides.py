@@ -19,6 +19,10 @@ per-stride disagreement is in td_robot_dt / lo_robot_dt; --events robot uses the
 After the table, a verdict per template (kappa, w, pitch, shape, speed, apex) says whether its
 stride-to-stride return map is stable, from the valid strides.
 
+--jobs N runs the files in N worker processes (default: all cores), largest files first; the
+same workers then format the CSV rows and compute the templates' predicted eigenvalues. The
+table and the verdicts are the same for any N.
+
 examples:
   jerboa-lab strides run.mcap -o strides.csv
   jerboa-lab strides logs/ 'archive/**/*.log' -o strides.parquet --jobs 2
@@ -86,15 +90,35 @@ def _summary(results: list[Any], df: Any, out: Any) -> None:
         )
 
 
+def _finish(args: argparse.Namespace, results: list[Any], out_dir: Any, executor: Any) -> int:
+    """Stack, write and summarise the tables, and print the verdicts. With ``executor`` (the
+    pool of the files) the templates' predictions run there meanwhile."""
+    from jerboa_lab.analysis.batch import concat_results, write_table
+
+    failed = [r for r in results if r.error]
+    for r in failed:
+        print(f"jerboa-lab: {r.path}: {r.error}", file=sys.stderr)
+    df = concat_results(results)
+    verdicts = not args.no_verdicts and len(df)
+    pending = None
+    if verdicts and executor is not None:
+        from jerboa_lab.analysis.returnmaps import submit_predictions
+
+        pending = submit_predictions(df, executor)
+    if args.output and out_dir is None:
+        write_table(df, args.output, results)
+    _summary(results, df, args.output)
+    if verdicts:
+        from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
+
+        print(format_verdicts(template_return_maps(df, predictions=pending)))
+    if failed and len(failed) == len(results):
+        return 1
+    return 2 if failed else 0
+
+
 def run(args: argparse.Namespace) -> int:
-    from jerboa_lab.analysis.batch import (
-        StrideJob,
-        concat_results,
-        expand_inputs,
-        run_dask,
-        run_pool,
-        write_table,
-    )
+    from jerboa_lab.analysis.batch import StrideJob, expand_inputs, open_pool, run_dask, run_pool
     from jerboa_lab.errors import ConfigError
 
     paths = expand_inputs(args.logs, exclude=[args.output] if args.output else [])
@@ -102,27 +126,18 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("no log files found in " + " ".join(args.logs))
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError("--jobs must be at least 1")
-    job = StrideJob(profile=args.profile, events=args.events, fit_leg=args.fit_leg)
+    csv_rows = bool(args.output) and args.output.lower().endswith(".csv") and not args.dask
+    job = StrideJob(
+        profile=args.profile, events=args.events, fit_leg=args.fit_leg, csv_rows=csv_rows
+    )
     progress = not args.no_progress
     if args.dask:
         out_dir = (
             args.output if args.output and not args.output.endswith((".csv", ".parquet")) else None
         )
         results = run_dask(paths, job, address=args.dask, out_dir=out_dir, progress=progress)
-    else:
-        out_dir = None
-        results = run_pool(paths, job, jobs=args.jobs, progress=progress)
-    failed = [r for r in results if r.error]
-    for r in failed:
-        print(f"jerboa-lab: {r.path}: {r.error}", file=sys.stderr)
-    df = concat_results(results)
-    if args.output and out_dir is None:
-        write_table(df, args.output)
-    _summary(results, df, args.output)
-    if not args.no_verdicts and len(df):
-        from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
-
-        print(format_verdicts(template_return_maps(df)))
-    if failed and len(failed) == len(results):
-        return 1
-    return 2 if failed else 0
+        return _finish(args, results, out_dir, None)
+    # one pool for the files and then the verdicts' template predictions
+    with open_pool(args.jobs, len(paths)) as ex:
+        results = run_pool(paths, job, jobs=args.jobs, progress=progress, executor=ex)
+        return _finish(args, results, None, ex)

@@ -86,6 +86,21 @@ def test_glob_parquet_and_dataset(logs: Path) -> None:
     assert len(back) > len(df) and back["file"].nunique() == 2
 
 
+def test_jobs_do_not_change_the_results(logs: Path, capsys) -> None:
+    """One process or a pool (whose workers also compute the verdicts' predictions): the same
+    table and the same verdicts, file order kept."""
+    tables, texts = [], []
+    for jobs in ("1", "2"):
+        out = logs / f"jobs{jobs}.parquet"
+        assert main(["strides", str(logs), "-o", str(out), "--jobs", jobs, "--no-progress"]) == 0
+        tables.append(pd.read_parquet(out))
+        texts.append(capsys.readouterr().out.replace(str(out), "OUT"))
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+    assert texts[0] == texts[1] and "stable" in texts[0]
+    names = [Path(f).name for f in tables[0]["file"].unique()]
+    assert names == ["pm.mcap", "v.log"]  # expand_inputs' sorted order, not completion order
+
+
 def test_robot_events_and_fit_leg(logs: Path, capsys) -> None:
     out = logs / "robot.csv"
     args = [

@@ -114,3 +114,86 @@ def test_table_maps_and_text() -> None:
     assert maps["vertical"]["kappa"].verdict == "stable"
     text = format_verdicts(maps)
     assert "kappa" in text and "stable" in text
+
+
+def _explicit_bootstrap(x_n: np.ndarray, x_n1: np.ndarray, n_boot: int, seed: int):
+    """The textbook bootstrap: gather every resample of the pairs and fit it in x itself."""
+    from jerboa_lab.analysis.returnmaps import fit_affine_map
+
+    m = len(x_n)
+    idx = np.random.default_rng(seed).integers(0, m, size=(n_boot, m))
+    a, b = fit_affine_map(x_n[idx], x_n1[idx])
+    return a, np.max(np.abs(np.linalg.eigvals(a)), axis=-1)
+
+
+@pytest.mark.parametrize("d", [1, 2])
+def test_bootstrap_equals_explicit_resampling(d: int) -> None:
+    """Summing the resamples through their counts gives the gathered resamples' fits."""
+    a_true = np.array([[0.6]]) if d == 1 else np.array([[0.5, 0.2], [-0.1, 0.8]])
+    x = _iterate(a_true, np.full(d, 0.7), 90, 0.02, seed=7)
+    rm = bootstrap_map(x[:-1], x[1:], n_boot=257, seed=11)  # 257: not a whole block
+    a, rad = _explicit_bootstrap(x[:-1], x[1:], 257, 11)
+    np.testing.assert_allclose(rm.radius_ci, np.percentile(rad, [2.5, 97.5]), rtol=1e-9)
+    np.testing.assert_allclose(rm.jacobian_ci, np.percentile(a, [2.5, 97.5], axis=0), atol=1e-9)
+
+
+def test_resampled_sums_do_not_depend_on_the_block() -> None:
+    """Drawing the resamples a block at a time is the same stream as drawing them at once."""
+    from jerboa_lab.analysis.returnmaps import _resampled_sums
+
+    rows = np.random.default_rng(3).normal(size=(40, 5))
+    idx = np.random.default_rng(9).integers(0, 40, size=(33, 40))
+    want = rows[idx].sum(axis=1)
+    for block in (40, 7 * 40, 1 << 22):
+        np.testing.assert_allclose(_resampled_sums(rows, 33, 9, block=block), want, rtol=1e-12)
+
+
+def test_maps_bootstrapped_together_equal_one_at_a_time() -> None:
+    from jerboa_lab.analysis.returnmaps import bootstrap_maps
+
+    x1 = _iterate(np.array([[0.4]]), np.array([1.0]), 120, 0.01, seed=8)
+    x2 = _iterate(np.array([[0.5, 0.1], [0.0, -0.3]]), np.array([0.2, 0.1]), 120, 0.01, seed=9)
+    x3 = x1[:70]  # fewer pairs: other resamples
+    pairs = {
+        "a": (x1[:-1], x1[1:], ("a",)),
+        "b": (x2[:-1], x2[1:], ("b1", "b2")),
+        "c": (x3[:-1], x3[1:], ("c",)),
+        "d": (x1[:3], x1[1:4], ("d",)),
+    }
+    together = bootstrap_maps(pairs, n_boot=150, seed=4)
+    assert list(together) == ["a", "b", "c", "d"]
+    assert together["d"].verdict == "not enough strides"
+    for name, (xn, xn1, cols) in pairs.items():
+        alone = bootstrap_map(xn, xn1, name=name, columns=cols, n_boot=150, seed=4)
+        assert together[name].verdict == alone.verdict
+        np.testing.assert_allclose(together[name].radius_ci, alone.radius_ci, rtol=1e-12)
+        np.testing.assert_array_equal(together[name].jacobian, alone.jacobian)
+
+
+def test_predictions_on_an_executor_match_serial() -> None:
+    """The verdicts' template predictions give the same numbers on a pool as in-process."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rows = 40
+    x = _iterate(np.array([[0.5]]), np.array([0.95]), rows, 0.01, seed=6)[:, 0]
+    df = pd.DataFrame(
+        {
+            "file": "f", "stride": np.arange(rows), "valid": True, "body": "point-mass",
+            "kappa": x, "speed_mean": x, "zdot_td": -1.1 + 0.01 * x, "stance_s": 0.1,
+            "flight_s": 0.2,
+            "gain_k_p": 0.1, "gain_k": 10.0,
+        }
+    )  # fmt: skip
+    serial = template_return_maps(df, n_boot=100)
+    from jerboa_lab.analysis.returnmaps import submit_predictions
+
+    with ThreadPoolExecutor(1) as ex:
+        pooled = template_return_maps(df, n_boot=100, executor=ex)
+        early = template_return_maps(df, n_boot=100, predictions=submit_predictions(df, ex))
+    for name, rm in serial["point-mass"].items():
+        for other in (pooled["point-mass"][name], early["point-mass"][name]):
+            np.testing.assert_array_equal(rm.predicted_eigenvalues, other.predicted_eigenvalues)
+            assert rm.radius_ci == other.radius_ci
+    assert serial["point-mass"]["speed"].predicted_eigenvalues[0] == pytest.approx(
+        1 + 2 * 0.1 * np.median(df["zdot_td"])
+    )
