@@ -199,7 +199,6 @@ WORKER_MODULES: tuple[str, ...] = (
     "jerboa_lab.ingest.canlog",
     "jerboa_lab.model.convert",
     "pandas",
-    "scipy.signal",  # the smoothing filters of the conversion and the leg fit
 )
 """What the per-file job imports: loaded once in the parent before the workers fork (or in the
 forkserver), so no worker pays the ~1 s of imports again and the parent has them for the

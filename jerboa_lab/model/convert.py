@@ -234,7 +234,7 @@ def _hold(
 
 def savgol_runs(y: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
     """d/dt of ``y`` by Savitzky-Golay on each contiguous valid run; NaN outside runs."""
-    from scipy.signal import savgol_filter
+    from jerboa_lab.model.savgol import savgol_deriv
 
     out = np.full(len(y), np.nan)
     if not valid.any():
@@ -244,7 +244,7 @@ def savgol_runs(y: np.ndarray, valid: np.ndarray, dt: float) -> np.ndarray:
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         seg = y[a:b]
         if b - a >= SG_WINDOW:
-            out[a:b] = savgol_filter(seg, SG_WINDOW, SG_POLYORDER, deriv=1, delta=dt)
+            out[a:b] = savgol_deriv(seg, SG_WINDOW, SG_POLYORDER, dt)
         elif b - a >= 2:
             out[a:b] = np.gradient(seg, dt)
     return out

@@ -250,18 +250,28 @@ class VerticalTemplate:
 
         k = np.asarray(kappa, dtype=float)
         c0 = self.fixed_point()
-        lo, hi = 1e-3 * c0, 1e2 * c0
-        g_lo, g_hi = float(self.velocity_gain(lo)), float(self.velocity_gain(hi))
+        # h_kappa is monotone: try a bracket of a factor 2 around the fixed point first (kappa
+        # near 1, the usual question: fewer stance integrations), then the wide one
+        brackets = [(0.5 * c0, 2.0 * c0), (1e-3 * c0, 1e2 * c0)]
+        gains = [
+            (float(self.velocity_gain(lo)), float(self.velocity_gain(hi)))
+            for lo, hi in brackets[:1]
+        ]
         out = np.full(k.size, np.nan)
         for i, ki in enumerate(k.ravel()):
-            if min(g_lo, g_hi) < ki < max(g_lo, g_hi):
-                out[i] = brentq(
-                    lambda c, ki=ki: float(self.velocity_gain(c)) - ki,
-                    lo,
-                    hi,
-                    xtol=1e-15,
-                    rtol=4 * np.finfo(float).eps,
-                )
+            for j, (lo, hi) in enumerate(brackets):
+                if j == len(gains):
+                    gains.append((float(self.velocity_gain(lo)), float(self.velocity_gain(hi))))
+                g_lo, g_hi = gains[j]
+                if min(g_lo, g_hi) < ki < max(g_lo, g_hi):
+                    out[i] = brentq(
+                        lambda c, ki=ki: float(self.velocity_gain(c)) - ki,
+                        lo,
+                        hi,
+                        xtol=1e-15,
+                        rtol=4 * np.finfo(float).eps,
+                    )
+                    break
         return out.reshape(k.shape)
 
     def kappa_return_map(self, kappa: ArrayLike) -> np.ndarray:

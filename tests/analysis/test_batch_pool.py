@@ -51,17 +51,8 @@ def test_pool_keeps_input_order_and_preloads(tmp_path: Path) -> None:
     assert [r.path for r in res] == [str(p) for p in paths]
     pids = {r.duration_s for r in res}
     assert os.getpid() not in pids and 1 <= len(pids) <= 2
-    importable = [m for m in WORKER_MODULES if m != "scipy.signal" or _has_scipy()]
     for r in res:  # forked after the preload: the modules were there before the job ran
-        assert set(importable) <= set(r.error.split(","))
-
-
-def _has_scipy() -> bool:
-    try:
-        import scipy.signal  # noqa: F401
-    except ImportError:
-        return False
-    return True
+        assert set(WORKER_MODULES) <= set(r.error.split(","))
 
 
 def test_one_job_runs_in_process(tmp_path: Path) -> None:
