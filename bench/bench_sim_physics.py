@@ -61,13 +61,19 @@ def bare_pymunk_rtf(body: str, seconds: float, profile=None) -> float:
     return seconds / (time.process_time() - c0)
 
 
-def run(repeats: int = 5, seconds: float = 4.0) -> list[Result]:
-    """bench/run.py entry: loop RTF per body beside the bare pymunk stepping, median of repeats."""
+def run(repeats: int = 5, seconds: float = 10.0) -> list[Result]:
+    """bench/run.py entry: loop RTF per body beside the bare pymunk stepping, median of repeats.
+
+    Each repeat times ours and then the reference, so a slow spell of the machine (a shared VM)
+    hits both; 10 simulated seconds (~0.1 s of CPU) per run keep one-off stalls from dominating.
+    """
     profile = load_profile()
     out = []
     for body in BODIES:
-        ours = [loop_rtf(body, seconds, profile) for _ in range(repeats)]
-        ref = [bare_pymunk_rtf(body, seconds, profile) for _ in range(repeats)]
+        ours, ref = [], []
+        for _ in range(repeats):
+            ours.append(loop_rtf(body, seconds, profile))
+            ref.append(bare_pymunk_rtf(body, seconds, profile))
         med = statistics.median(ours)
         out.append(
             Result(
