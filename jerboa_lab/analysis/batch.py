@@ -9,7 +9,6 @@ that DuckDB or pandas can query.
 from __future__ import annotations
 
 import contextlib
-import functools
 import glob
 import os
 import sys
@@ -31,7 +30,6 @@ __all__ = [
     "analyze_file",
     "ANALYSIS_COLUMNS",
     "analysis_columns",
-    "load_for_analysis",
     "WORKER_MODULES",
     "open_pool",
     "run_pool",
@@ -145,8 +143,8 @@ ANALYSIS_COLUMNS: tuple[str, ...] = (
     "phi2_rad", "phi2dot_radps", "theta1_rad", "theta1dot_radps", "tau_tail_nm",
     "td_angle_cmd_rad", "mode", "body",
 )  # fmt: skip
-"""The telemetry columns the stride analysis reads (plus every ``gain_*``): a loader that can
-convert only some columns (commands, health, temperatures are not needed) is asked for these."""
+"""The telemetry columns the stride analysis reads (plus every ``gain_*``); commands, health and
+temperatures are not among them (tests/analysis/test_batch_pool.py keeps this list true)."""
 
 
 def analysis_columns() -> tuple[str, ...]:
@@ -156,30 +154,13 @@ def analysis_columns() -> tuple[str, ...]:
     return ANALYSIS_COLUMNS + tuple(f"gain_{g}" for g in GAIN_NAMES)
 
 
-@functools.cache
-def _load_takes_columns() -> bool:
-    import inspect
-
-    from jerboa_lab.ingest import load
-
-    return "columns" in inspect.signature(load).parameters
-
-
-def load_for_analysis(path: str | Path, profile: Any = None) -> Any:
-    """The telemetry table of a log for the stride analysis: only :func:`analysis_columns`
-    when the loader supports ``columns=`` (less to decode and align per file), else all."""
-    import jerboa_lab
-
-    if _load_takes_columns():
-        return jerboa_lab.load(path, profile=profile, columns=analysis_columns())
-    return jerboa_lab.load(path, profile=profile)
-
-
 def analyze_file(path: str | Path, job: StrideJob = StrideJob()) -> FileResult:
     """Load one log and build its stride table. Errors come back in ``error``, never raised, so
     one broken file does not stop a batch."""
+    import jerboa_lab
+
     try:
-        tel = load_for_analysis(path, job.profile)
+        tel = jerboa_lab.load(path, profile=job.profile)
         return analyze_telemetry(tel, job, str(path))
     except JerboaError as e:
         return FileResult(str(path), None, str(e))

@@ -136,25 +136,3 @@ def test_analysis_columns_are_all_the_analysis_reads(body: str) -> None:
     full = analyze(tel, file="f").table
     assert len(full) >= 8
     pd.testing.assert_frame_equal(analyze(Telemetry(cols, tel.meta), file="f").table, full)
-
-
-def test_loader_asked_for_the_columns_when_it_can(tmp_path: Path, monkeypatch) -> None:
-    import jerboa_lab.ingest as ingest
-    from jerboa_lab.analysis import batch
-    from jerboa_lab.errors import InputFormatError
-
-    seen: dict[str, object] = {}
-
-    def load(path, *, profile=None, columns=None):
-        seen["columns"] = columns
-        raise InputFormatError(f"{path}: stand-in loader")
-
-    monkeypatch.setattr(ingest, "load", load)
-    batch._load_takes_columns.cache_clear()
-    try:
-        r = batch.analyze_file(tmp_path / "x.mcap")
-    finally:
-        batch._load_takes_columns.cache_clear()
-    assert "stand-in loader" in r.error and r.table is None
-    assert seen["columns"] == batch.analysis_columns()
-    assert "gain_k_t" in seen["columns"] and "valid" in seen["columns"]
