@@ -50,7 +50,7 @@ sys.path.insert(0, str(HERE))
 from common import Result, machine  # noqa: E402
 
 ROOT = HERE.parent
-from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
+from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS, stop_process  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 # Flatness targets (a leak of 0.25 MB/min is 15 MB/h; the CPU of the last third within 15 % of
@@ -249,13 +249,7 @@ def soak(minutes: float, out: Path, port: int | None = None, interval_s: float =
                 browser.close()
         proc.wait(timeout=attach_margin_s + 120)
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        stop_process(proc)
     run.exit_code = proc.returncode
     run.log_tail = log_path.read_text(errors="replace")[-2000:]
     if stats_json.exists():

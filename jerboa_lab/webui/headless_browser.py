@@ -6,6 +6,8 @@ blank; the networking flags keep it from calling out of this machine.
 
 from __future__ import annotations
 
+import subprocess
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS: list[str] = [
     "--headless",
@@ -17,3 +19,16 @@ CHROMIUM_ARGS: list[str] = [
     "--disable-sync",
     "--no-first-run",
 ]
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    """Stop a demo/dashboard subprocess the way a user would: SIGTERM (a clean shutdown that
+    closes the recording), then SIGKILL if it has not exited within ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS
+from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS, stop_process
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 
@@ -77,13 +77,7 @@ def jerboa_lab(args: Sequence[str], port: int, tmp: Path):
         run.wait_ready()
         yield run
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        stop_process(proc)
 
 
 @contextmanager
