@@ -57,14 +57,18 @@ OBSERVER = """
   const box = hits[0].parentElement.parentElement;  // survives re-renders of the markdown
   let seen = null, drawn = null, asked = false;
   const chan = new MessageChannel();
-  let stamp = null;
-  chan.port1.onmessage = () => { stamp.push(Date.now() / 1000); window.__marks.push(stamp); };
+  const pending = [];  // one stamp per posted message, in order (frames can outrun the tasks)
+  chan.port1.onmessage = () => {
+    const stamp = pending.shift();
+    stamp.push(Date.now() / 1000);
+    window.__marks.push(stamp);
+  };
   const onFrame = () => {
     asked = false;
     if (seen === null || seen[0] === drawn) return;
     drawn = seen[0];
     // [T, page update no., server-side age ms, DOM change time, rendered time (pushed below)]
-    stamp = [seen[0], seen[1], seen[2], seen[3]];
+    pending.push([seen[0], seen[1], seen[2], seen[3]]);
     chan.port2.postMessage(0);  // runs once this frame is rendered and committed
   };
   const obs = new MutationObserver(() => {
@@ -111,7 +115,8 @@ ARRIVAL_HOOK = """
       const now = Date.now() / 1000;
       const msgs = (ev.data && ev.data.messages) || [];
       for (const m of msgs) {
-        const c = m && m.updates && m.updates._markdown;
+        const u = m && m.updates;
+        const c = u && (typeof u.content === 'string' ? u.content : u._markdown);
         if (typeof c === 'string') {
           const r = rx.exec(c);
           if (r) window.__arrivals[r[1]] = now;

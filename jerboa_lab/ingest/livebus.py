@@ -610,6 +610,18 @@ class LiveBusSource(Source):
                 )
             return self._live.window(seconds)
 
+    def provisional_window(self, seconds: float | None = None) -> tuple[Any, int]:
+        """:meth:`telemetry_window` plus the provisional newest rows, and how many end it.
+
+        For live drawing: the provisional rows come from the frames received so far, without
+        the converter's hold-back, and are replaced by final rows at later updates (see
+        :meth:`jerboa_lab.model.convert.LiveTelemetry.provisional_window`).
+        """
+        with self._tel_lock:
+            if self._live is not None:
+                return self._live.provisional_window(seconds)
+        return self.telemetry_window(seconds), 0
+
     # ------------------------------------------------------------------------------ sending
     def send(self, name: str, signals: Mapping[str, float]) -> None:
         """Encode one message of the profile's DBC from physical values and put it on the bus.

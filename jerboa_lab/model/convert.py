@@ -39,6 +39,7 @@ import numpy as np
 from jerboa_lab.model.codec import SplitFrames
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
 from jerboa_lab.model.profile import GAIN_NAMES, MOTORS, Profile, motor_message
+from jerboa_lab.model.rowbuffer import RowBuffer
 from jerboa_lab.model.telemetry import COLUMNS, Telemetry, TelemetryMeta, empty_column
 
 SG_WINDOW = 11
@@ -657,7 +658,12 @@ class LiveTelemetry:
 
     :meth:`feed` takes new frames (any order within a batch); :meth:`update` converts what is
     complete (frames older than ``latency_s``, so every grid sample has its bracketing frames)
-    and appends new grid rows; :meth:`window` returns the newest rows. Each update re-converts
+    and appends new grid rows; :meth:`window` returns the newest rows, and
+    :meth:`provisional_window` the same plus the *provisional* rows after them (converted from the
+    frames received so far, before the ``latency_s`` hold-back: rows whose every signal is already
+    known, for live drawing; they are replaced by the final rows at later updates). Rows are kept
+    in a :class:`~jerboa_lab.model.rowbuffer.RowBuffer`, so a window is a view, not a copy of
+    what is kept. Each update re-converts
     ``margin_s`` of already-seen frames so interpolation and velocity filters have context, plus
     the last older frame of each message (and of each gain param), so held values of slow
     messages (Health at 10 Hz, GainReport) carry over; unwrap hints keep yaw, motor angles and
@@ -692,8 +698,8 @@ class LiveTelemetry:
         )
         self._next_k = 0  # next grid index to append
         self._hints: dict[str, float] = {}
-        self._parts: list[Telemetry] = []
-        self._rows = 0
+        self._buf = RowBuffer(max(1, int(round(keep_s * self.rate))))
+        self._tail: Telemetry | None = None  # provisional rows after the last final row
         self.t_latest = -np.inf
         self.meta = TelemetryMeta(
             source=source, profile_name=profile.name, profile_hash=profile.hash
@@ -770,9 +776,11 @@ class LiveTelemetry:
         new = tel.slice(self._next_k - g0, k_end + 1 - g0)
         added = len(new)
         if added:
-            self._parts.append(new)
-            self._rows += added
+            self._buf.append(new.columns)
             self._next_k += added
+        tail = tel.slice(k_end + 1 - g0)
+        bad = np.flatnonzero(~tail.columns["valid"])
+        self._tail = tail.slice(0, int(bad[0])) if bad.size else tail
         # drop frames no longer needed for context
         t_keep = self.t0 + max(self._next_k - SG_WINDOW, 0) / self.rate - self.margin_s
         j = int(np.searchsorted(self._frames.t, t_keep))
@@ -780,30 +788,34 @@ class LiveTelemetry:
             old = FrameBatch.concat([self._held, self._frames.take(slice(0, j))])
             self._held = self._last_per_key(old)
             self._frames = self._frames.take(slice(j, None))
-        self._trim()
         return added
 
     def _accumulate(self, m: TelemetryMeta) -> None:
         self.meta.t0_unix = self.t0 or 0.0
         self.meta.rate_hz = self.rate
 
-    def _trim(self) -> None:
-        max_rows = int(self.keep_s * self.rate)
-        if self._rows > 2 * max_rows or len(self._parts) > 64:
-            tel = Telemetry.concat(self._parts)
-            tel = tel.slice(max(0, len(tel) - max_rows))
-            self._parts = [Telemetry({k: v.copy() for k, v in tel.columns.items()}, tel.meta)]
-            self._rows = len(tel)
+    def _newest(self, n: int | None, then: Telemetry | None = None) -> Telemetry:
+        """The newest ``n`` final rows (all if None), then the rows of ``then``; as views."""
+        if then is not None and len(then) and not len(self._buf):
+            return Telemetry(then.columns, self.meta)
+        cols = self._buf.newest(n, then.columns if then is not None and len(then) else None)
+        return Telemetry(cols, self.meta) if cols else Telemetry.empty(self.meta)
 
     def window(self, seconds: float | None = None) -> Telemetry:
-        """The newest ``seconds`` of telemetry (all kept rows if None)."""
+        """The newest ``seconds`` of final telemetry (all kept rows if None)."""
         self.update()
-        if not self._parts:
-            return Telemetry.empty(self.meta)
-        tel = Telemetry.concat(self._parts) if len(self._parts) > 1 else self._parts[0]
-        if len(self._parts) > 1:
-            self._parts = [tel]
-        if seconds is not None:
-            n = int(seconds * self.rate)
-            tel = tel.slice(max(0, len(tel) - n))
-        return Telemetry(tel.columns, self.meta)
+        return self._newest(None if seconds is None else int(seconds * self.rate))
+
+    def provisional_window(self, seconds: float | None = None) -> tuple[Telemetry, int]:
+        """:meth:`window` followed by the provisional rows, and how many of them end the table.
+
+        For drawing live data without the hold-back: the provisional rows come from the frames
+        received so far (edge rows of the velocity filters use a one-sided fit). They are views
+        that the next update overwrites with the final values of the same sample times: read
+        them before, or copy.
+        """
+        self.update()
+        n = None if seconds is None else int(seconds * self.rate)
+        tel = self._newest(n, self._tail)
+        final = len(self._buf) if n is None else min(n, len(self._buf))
+        return tel, len(tel) - final

@@ -3,15 +3,18 @@
 Shared (broadcast) views only: every browser sees the same plots, drawn from telemetry and the
 analysis code, never from frames. A background thread updates the time series and the 2-D
 robot drawing (:mod:`jerboa_lab.webui.sagittal`) at ``rate_hz`` (25 Hz by default) when new
-rows exist, the 3-D scene only every ``scene_period_s`` or on request (a scene message costs
+rows exist (with a feed that hands on batches, right after the first batch that follows each
+tick, and drawing its provisional newest rows too, so the page shows frames a few ms old), the
+3-D scene only every ``scene_period_s`` or on request (a scene message costs
 the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
 a second and the analysis panels every ``analysis_period_s``. Each tick's messages go out as
 one batch (``server.atomic()``), so the browser draws them in one frame.
 The per-browser controls live in :mod:`jerboa_lab.webui.gains`.
 
 The feed is anything with ``telemetry_window(seconds) -> Telemetry`` and, optionally,
-``stats()``, ``write_event(kind, data)`` (a :class:`~jerboa_lab.ingest.livebus.LiveBusSource`,
-or :class:`~jerboa_lab.webui.replay.ReplayFeed`).
+``provisional_window(seconds)``, ``add_batch_tap(fn)`` / ``remove_batch_tap(fn)``, ``stats()``,
+``write_event(kind, data)`` (a :class:`~jerboa_lab.ingest.livebus.LiveBusSource`, or
+:class:`~jerboa_lab.webui.replay.ReplayFeed`).
 """
 
 from __future__ import annotations
@@ -35,12 +38,13 @@ GROUND_HALF_M = 1.5
 TRACE_S = 3.0
 
 
-def _series(label: str, stroke: str, *, scale: str | None = None, dash: bool = False) -> dict:
-    s: dict[str, Any] = {"label": label, "stroke": stroke, "width": 1.5}
+def _series(label: str, stroke: str, *, scale: str | None = None) -> dict:
+    # One-pixel solid lines: a browser without a GPU rasterises the charts in software on
+    # every update, and wider or dashed strokes cost it 2-3x as much (docs/webui.md,
+    # Performance). Commanded values are drawn in a light tint of the measured colour.
+    s: dict[str, Any] = {"label": label, "stroke": stroke, "width": 1.0}
     if scale:
         s["scale"] = scale
-    if dash:
-        s["dash"] = (6.0, 4.0)
     return s
 
 
@@ -58,7 +62,7 @@ PLOTS: dict[str, tuple[str, list[tuple[str, dict]]]] = {
         "absolute leg angle θ1+φ1 vs commanded TD angle (rad)",
         [
             ("theta_s_rad", _series("θ1+φ1", "#d62728")),
-            ("td_angle_cmd_rad", _series("TD cmd", "#000000", dash=True)),
+            ("td_angle_cmd_rad", _series("TD cmd", "#000000")),
         ],
     ),
     "attitude": (
@@ -69,12 +73,16 @@ PLOTS: dict[str, tuple[str, list[tuple[str, dict]]]] = {
         "torques measured / commanded (N·m)",
         [
             ("tau_hip_nm", _series("hip", "#ff7f0e")),
-            ("tau_hip_cmd_nm", _series("hip cmd", "#ff7f0e", dash=True)),
+            ("tau_hip_cmd_nm", _series("hip cmd", "#ffbb78")),
             ("tau_tail_nm", _series("tail", "#17becf")),
-            ("tau_tail_cmd_nm", _series("tail cmd", "#17becf", dash=True)),
+            ("tau_tail_cmd_nm", _series("tail cmd", "#9edae5")),
         ],
     ),
 }
+
+
+def _clock_html(text: str) -> str:
+    return f'<div style="font-size:12px;color:#555;padding:0 12px 8px">{text}</div>'
 
 
 class Dashboard:
@@ -114,6 +122,8 @@ class Dashboard:
         self._last_health = 0.0
         self._stale: bool | None = None
         self._plotted_t: float | None = None  # newest sample time already on the charts
+        self._fresh = threading.Event()  # set by the feed's batch tap: new frames are in
+        self._tapped = False
         self._build()
         if app.control is not None:  # markers need a token, and a live session to mark
             app.on_trusted_client(self._build_client_markers)
@@ -148,7 +158,9 @@ class Dashboard:
             self.plots: dict[str, Any] = {}
             for key, (title, series) in PLOTS.items():
                 self.plots[key] = self._uplot(gui, title, series)
-            self.clock_md = gui.add_markdown("newest frame: —")
+            # Plain HTML, not markdown: it changes on every update, and the browser's markdown
+            # pipeline costs several ms per change where HTML costs a fraction of one.
+            self.clock_md = gui.add_html(_clock_html("newest frame: —"))
         with panel.add_tab("Template"):
             self.template_img = gui.add_image(np.full((240, 320, 3), 255, np.uint8), format="png")
             self.pred_plot = gui.add_uplot(
@@ -171,6 +183,11 @@ class Dashboard:
         self.panel = panel
         panel.dock_left()
         panel.set_width(520)
+        # The robot controls (E-stop, gains) docked at the right edge rather than floating over
+        # the 3-D view: always in view, and the 3-D canvas is narrower, which matters to a
+        # browser without a GPU (it reads the whole canvas back on each 3-D frame, once a
+        # second even when idle).
+        srv.gui.main_panel.dock_right()
 
     def _uplot(self, gui: Any, title: str, series: list[tuple[str, dict]]) -> Any:
         n = len(series)
@@ -275,7 +292,14 @@ class Dashboard:
         self._scene_t = -math.inf
 
     # ------------------------------------------------------------------ loop
+    def _on_batch(self, _batch: Any) -> None:
+        self._fresh.set()  # the feed's pump thread: keep it short
+
     def start(self) -> Dashboard:
+        tap = getattr(self.feed, "add_batch_tap", None)
+        if tap is not None:
+            tap(self._on_batch)
+            self._tapped = True
         self._thread = threading.Thread(target=self._loop, name="jerboa-dashboard", daemon=True)
         self._thread.start()
         self._analysis_thread = threading.Thread(
@@ -286,6 +310,9 @@ class Dashboard:
 
     def stop(self) -> None:
         self._stop.set()
+        if self._tapped:
+            self.feed.remove_batch_tap(self._on_batch)
+            self._tapped = False
         if self._thread is not None:
             self._thread.join(timeout=2.0)
 
@@ -298,8 +325,15 @@ class Dashboard:
                 log.exception("analysis panel update failed")
 
     def _loop(self) -> None:
+        # With a batch tap, each tick waits for the feed's next batch (the pump hands one on
+        # every batch_interval_s) and draws at once: the newest frames are then a few ms old,
+        # instead of up to a pump interval older. The tick clock stays fixed, so the rate too.
+        fresh_wait_s = min(0.5 * self.period_s, 1.5 * getattr(self.feed, "batch_interval_s", 0.01))
         next_t = time.monotonic()
         while not self._stop.is_set():
+            if self._tapped:
+                self._fresh.clear()
+                self._fresh.wait(fresh_wait_s)
             try:
                 self.update()
             except Exception:
@@ -325,7 +359,12 @@ class Dashboard:
     def update(self) -> None:
         """One page update: scene + time series; health and analysis when due."""
         now = time.time()
-        tel = self.feed.telemetry_window(max(self.window_s, TRACE_S) + 0.2)
+        span = max(self.window_s, TRACE_S) + 0.2
+        provisional = getattr(self.feed, "provisional_window", None)
+        # drawn: the final rows plus the provisional newest ones; the overlay and health read
+        # final rows only
+        tel, n_prov = provisional(span) if provisional else (self.feed.telemetry_window(span), 0)
+        final = tel.slice(0, len(tel) - n_prov) if n_prov else tel
         newest = views.newest_unix(tel)
         stale = newest is None or now - newest > views.STALE_AFTER_S
         srv = self.app.web.viser
@@ -346,7 +385,7 @@ class Dashboard:
                 self._update_robot(tel, stale)
                 self._update_plots(tel)
                 self.updates += 1
-                self.clock_md.content = (
+                self.clock_md.content = _clock_html(
                     f"newest frame: {newest:.3f} (unix s) · page update {self.updates} · "
                     f"{1000 * (time.time() - newest):.0f} ms old when sent"
                 )
@@ -359,9 +398,9 @@ class Dashboard:
         if now - self._last_health >= 0.5:
             self._last_health = now
             stats = self.feed.stats() if hasattr(self.feed, "stats") else None
-            self.health_md.content = views.health_markdown(stats, tel, self.profile, now)
-        if self.overlay is not None and len(tel):
-            self.overlay.submit(tel)
+            self.health_md.content = views.health_markdown(stats, final, self.profile, now)
+        if self.overlay is not None and len(final):
+            self.overlay.submit(final)
 
     def _update_scene(self, tel: Any, stale: bool) -> None:
         row = views.last_row(tel)

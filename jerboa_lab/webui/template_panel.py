@@ -79,7 +79,11 @@ def figure(r: TemplateResult) -> np.ndarray:
     matplotlib.use("Agg", force=False)
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=FIG_SIZE_IN, dpi=FIG_DPI, layout="constrained")
+    # Fixed margins, not layout="constrained": the layout solver measures every tick label and
+    # draws the figure twice, which took 300 of the 600 ms of a figure (a CPU burst every
+    # analysis period that the page updates felt on a 2-core machine).
+    fig = Figure(figsize=FIG_SIZE_IN, dpi=FIG_DPI)
+    fig.subplots_adjust(left=0.1, right=0.92, bottom=0.09, top=0.95, wspace=0.32, hspace=0.42)
     ax = fig.subplots(2, 2)
     s = r.series
     # phase plane (thinned: a figure per second must stay cheap)

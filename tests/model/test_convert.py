@@ -186,6 +186,73 @@ def test_live_matches_batch(profile):
         assert np.allclose(a[ok], b[ok]), col
 
 
+def _ramp_bus(profile, n):
+    """Yaw and hip position ramps (wrapping), so every row of a window is distinguishable."""
+    yaw = (np.arange(n) * 9000 + 2**23) % 2**24 - 2**23
+    hip = {"hip_left": {"position": (np.arange(n) * 40 + 2**15) % 2**16 - 2**15}}
+    return bus(profile, n, boom={"yaw": yaw}, motors=hip)
+
+
+def _feed_in_time_order(live, frames, chunk_s):
+    """Feed ``frames`` as a live source would: everything received in each ``chunk_s``."""
+    t = frames.t
+    order = np.argsort(t, kind="stable")
+    edges = np.searchsorted(t[order], np.arange(t.min(), t.max() + chunk_s, chunk_s))
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b > a:
+            live.feed(frames.take(np.sort(order[a:b])))
+            yield
+
+
+def test_live_keeps_keep_s_and_windows_match_batch(profile):
+    # 6 s in 20 ms updates: the row buffer moves its rows to new arrays twice (keep_s = 2 s)
+    frames = _ramp_bus(profile, 3000)
+    batch = frames_to_telemetry(frames, profile)
+    live = LiveTelemetry(profile, t0_unix=float(frames.t.min()), keep_s=2.0)
+    kept = []
+    for _ in _feed_in_time_order(live, frames, 0.02):
+        live.update()
+        kept.append(len(live.window()))
+    rate = profile.bus.telemetry_rate_hz
+    assert max(kept) == kept[-1] == int(2.0 * rate)
+    for seconds in (0.013, 0.5, 1.7, 5.0):
+        w = live.window(seconds)
+        assert len(w) == min(int(seconds * rate), kept[-1])
+        i0 = int(np.searchsorted(batch.t, w.t[0] - 1e-9))
+        assert np.array_equal(w.t, batch.t[i0 : i0 + len(w)])
+        for col in ("x_m", "theta1_rad"):
+            assert np.allclose(w[col], batch[col][i0 : i0 + len(w)], equal_nan=True), col
+
+
+def test_provisional_rows_extend_the_window_to_the_newest_frames(profile):
+    frames = _ramp_bus(profile, 1500)
+    live = LiveTelemetry(profile, t0_unix=float(frames.t.min()))
+    dt = 1.0 / profile.bus.telemetry_rate_hz
+    seen: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for _ in _feed_in_time_order(live, frames, 0.04):
+        final = live.window(1.0)
+        tel, n = live.provisional_window(1.0)
+        if not len(final):
+            continue
+        # the final rows, then n provisional rows, on one uniform grid
+        assert np.array_equal(tel.t[: len(tel) - n], final.t)
+        assert np.allclose(np.diff(tel.t), dt)
+        assert n >= 1 and tel["valid"][-n:].all()
+        # the hold-back (8 ms) is gone: the newest row is within two grid steps of the newest
+        # frame (the four motor frames of a tick arrive up to 0.4 ms after its boom frame)
+        newest_row = tel.t[-1] + live.t0
+        assert live.t_latest - newest_row <= 2 * dt + 1e-9
+        assert live.t_latest - (final.t[-1] + live.t0) >= live.latency_s - dt
+        seen.append((tel.t[-n:], tel["x_m"][-n:], tel["theta1_rad"][-n:]))
+    # positions in provisional rows equal the final rows that replace them
+    final = live.window()
+    for t, x, th in seen:
+        i = np.searchsorted(final.t, t - 1e-9)
+        ok = i < len(final)
+        assert np.allclose(final["x_m"][i[ok]], x[ok])
+        assert np.allclose(final["theta1_rad"][i[ok]], th[ok])
+
+
 def test_unwrap_hint_keeps_turns():
     raw = np.array([100, 200])
     assert unwrap_counts(raw, 2**24, hint=3 * 2**24 + 90).tolist() == [

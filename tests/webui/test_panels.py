@@ -167,3 +167,95 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         app.stop()
     finally:
         web.stop()
+
+
+class _LiveLikeFeed(ReplayFeed):
+    """A replay with the live source's extras: provisional rows and a batch tap."""
+
+    batch_interval_s = 0.01
+    N_PROVISIONAL = 5
+
+    def __init__(self, tel, **kw):
+        super().__init__(tel, **kw)
+        self.taps: list = []
+
+    def provisional_window(self, seconds=None):
+        # the newest N rows of the replay stand in for the not-yet-final rows
+        self.last = (self.telemetry_window(seconds), self.N_PROVISIONAL)
+        return self.last
+
+    def add_batch_tap(self, fn):
+        self.taps.append(fn)
+
+    def remove_batch_tap(self, fn):
+        self.taps.remove(fn)
+
+
+class _RecordingOverlay:
+    def __init__(self):
+        self.submitted: list[float] = []
+
+    def submit(self, tel):
+        self.submitted.append(float(tel.t[-1]))
+
+    def ghost(self, tel):
+        return None
+
+    def errors(self, table):
+        return None
+
+
+def test_dashboard_draws_provisional_rows_and_feeds_the_overlay_final_ones(sim_tel, profile):
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.dashboard import Dashboard
+    from jerboa_lab.webui.server import free_port, open_server
+
+    feed = _LiveLikeFeed(sim_tel, speed=1.0)
+    web = open_server(port=free_port())
+    try:
+        app = LabApp(web, profile, None)
+        overlay = _RecordingOverlay()
+        dash = Dashboard(app, feed, profile, overlay=overlay)
+        time.sleep(1.0)
+        dash.update()
+        t = dash.plots["height"].data[0]
+        # the charts reach the newest (provisional) row: x axis is seconds before it
+        assert t[-1] == 0.0
+        drawn = float(dash.clock_md.content.split("newest frame: ")[1].split()[0])
+        window, n = feed.last  # what the update drew
+        newest = window.meta.t0_unix + float(window.t[-1])
+        assert drawn == pytest.approx(newest, abs=0.05)
+        # the overlay was handed the final rows only: N grid steps older than the drawn one
+        assert overlay.submitted, "overlay not fed"
+        step = 1.0 / profile.bus.telemetry_rate_hz
+        gap = float(window.t[-1]) - overlay.submitted[-1]
+        assert gap == pytest.approx(n * step, abs=0.6 * step)
+        app.stop()
+    finally:
+        web.stop()
+
+
+def test_dashboard_loop_waits_on_the_feeds_batches_and_runs_without_them(sim_tel, profile):
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.dashboard import Dashboard
+    from jerboa_lab.webui.server import free_port, open_server
+
+    feed = _LiveLikeFeed(sim_tel, speed=1.0)
+    web = open_server(port=free_port())
+    try:
+        app = LabApp(web, profile, None)
+        dash = Dashboard(app, feed, profile, overlay=None, rate_hz=20.0)
+        dash.start()
+        assert feed.taps == [dash._on_batch]
+        # no batch ever arrives (a quiet bus): the loop still updates at about its rate
+        time.sleep(1.0)
+        quiet = dash.updates
+        assert 10 <= quiet <= 25
+        # a batch wakes a waiting tick at once
+        feed.taps[0](None)
+        assert dash._fresh.is_set() or dash.updates > quiet
+        dash.stop()
+        assert feed.taps == []  # the tap is removed with the dashboard
+        app.stop()
+    finally:
+        web.stop()

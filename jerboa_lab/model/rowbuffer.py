@@ -1,0 +1,101 @@
+"""An append-only column store for live telemetry: appends copy rows in, reads are views.
+
+The live converter appends a few dozen rows per update and the dashboard reads the newest
+seconds 25 times a second. Concatenating parts on every read cost a copy of everything read;
+here a read is one slice per column. Space a reader may hold is never written again: when the
+arrays are full, the newest ``keep_rows`` move to new arrays, and views taken before stay valid
+(they keep the old arrays alive until dropped).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+
+def _unknown(dtype: np.dtype, n: int) -> np.ndarray:
+    """``n`` 'unknown' values of a column type: NaN, -1 or False."""
+    if dtype.kind == "f":
+        return np.full(n, np.nan, dtype)
+    if dtype.kind == "b":
+        return np.zeros(n, dtype)
+    return np.full(n, -1, dtype)
+
+
+class RowBuffer:
+    """The newest ``keep_rows`` rows of equal-length named columns."""
+
+    def __init__(self, keep_rows: int, spare_rows: int | None = None):
+        if keep_rows < 1:
+            raise ValueError("keep_rows must be >= 1")
+        self.keep_rows = int(keep_rows)
+        # appends between two moves; a move copies keep_rows, so the copy per appended row
+        # stays at keep_rows / spare_rows (1 with the default)
+        self.spare_rows = int(spare_rows if spare_rows is not None else keep_rows)
+        self._cols: dict[str, np.ndarray] = {}
+        self._start = 0  # first kept row in the arrays
+        self._end = 0  # one past the last row
+
+    def __len__(self) -> int:
+        return self._end - self._start
+
+    def append(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Copy rows in (every column the same length); drop rows beyond ``keep_rows``."""
+        m = len(next(iter(columns.values()))) if columns else 0
+        if m == 0:
+            return
+        if set(columns) != set(self._cols):
+            self._adopt(columns)
+        cap = len(next(iter(self._cols.values())))
+        if self._end + m > cap:
+            self._move(m)
+        e = self._end
+        for k, v in columns.items():
+            self._cols[k][e : e + m] = v
+        self._end = e + m
+        self._start = max(self._start, self._end - self.keep_rows)
+
+    def newest(
+        self, n: int | None = None, then: Mapping[str, np.ndarray] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Views of the newest ``n`` rows (all kept rows if None), followed by ``then``'s rows.
+
+        ``then`` (same columns) is written after the kept rows without being kept: the next
+        :meth:`append` writes over it, so those rows of a view are only meant to be read
+        before then (provisional rows, replaced by their final values of the same times).
+        """
+        m = 0
+        if then is not None and self._cols and set(then) == set(self._cols):
+            m = len(next(iter(then.values())))
+            if self._end + m > len(next(iter(self._cols.values()))):
+                self._move(m)
+            e = self._end
+            for k, v in then.items():
+                self._cols[k][e : e + m] = v
+        s = self._start if n is None else max(self._start, self._end - max(0, int(n)))
+        return {k: v[s : self._end + m] for k, v in self._cols.items()}
+
+    def _move(self, m: int) -> None:
+        """New arrays holding the newest rows that stay, with room for ``m`` more and spare."""
+        s = min(self._end, max(self._start, self._end + m - self.keep_rows))
+        kept = self._end - s
+        cap = max(self.keep_rows, m) + self.spare_rows
+        new = {}
+        for k, v in self._cols.items():
+            a = np.empty(cap, v.dtype)
+            a[:kept] = v[s : self._end]
+            new[k] = a
+        self._cols, self._start, self._end = new, 0, kept
+
+    def _adopt(self, columns: Mapping[str, np.ndarray]) -> None:
+        """A change of column set: new columns are 'unknown' in earlier rows, gone ones dropped."""
+        n = len(self)
+        cap = self.keep_rows + self.spare_rows
+        new = {}
+        for k, v in columns.items():
+            a = np.empty(cap, np.asarray(v).dtype)
+            old = self._cols.get(k)
+            a[:n] = old[self._start : self._end] if old is not None else _unknown(a.dtype, n)
+            new[k] = a
+        self._cols, self._start, self._end = new, 0, n
