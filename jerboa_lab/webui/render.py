@@ -8,7 +8,9 @@ function in one spawned worker process (started on first use) and waits for the 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import multiprocessing as mp
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -26,9 +28,19 @@ def _executor() -> ProcessPoolExecutor:
     global _pool
     with _lock:
         if _pool is None:
-            _pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+            _pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=mp.get_context("spawn"), initializer=_background
+            )
             atexit.register(shutdown)
         return _pool
+
+
+def _background() -> None:
+    """The worker runs at a lower CPU priority: a figure is background work, and on a small
+    machine its bursts (~170 ms every analysis period) would otherwise take a core from the
+    live page updates and from the browser showing them."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(10)
 
 
 def render(fn: Callable[..., np.ndarray], *args: Any, in_process: bool = False) -> np.ndarray:
