@@ -241,19 +241,40 @@ def test_dashboard_loop_waits_on_the_feeds_batches_and_runs_without_them(sim_tel
     from jerboa_lab.webui.server import free_port, open_server
 
     feed = _LiveLikeFeed(sim_tel, speed=1.0)
+    feed.batch_interval_s = 0.2  # a slow pump: each tick waits up to 0.25 s for a batch
     web = open_server(port=free_port())
     try:
         app = LabApp(web, profile, None)
-        dash = Dashboard(app, feed, profile, overlay=None, rate_hz=20.0)
+        dash = Dashboard(app, feed, profile, overlay=None, rate_hz=2.0)  # ticks 0.5 s apart
+        ticks: list[float] = []
+        update = dash.update
+
+        def timed_update() -> None:
+            ticks.append(time.monotonic())
+            update()
+
+        dash.update = timed_update
         dash.start()
         assert feed.taps == [dash._on_batch]
-        # no batch ever arrives (a quiet bus): the loop still updates at about its rate
-        time.sleep(1.0)
-        quiet = dash.updates
-        assert 10 <= quiet <= 25
-        # a batch wakes a waiting tick at once
+        # no batch arrives (a quiet bus): each tick gives up waiting after 0.25 s and draws
+        time.sleep(1.3)
+        assert len(ticks) >= 2
+        assert 0.4 < ticks[1] - ticks[0] < 0.6  # the tick clock holds the rate
+        # a batch during a tick's wait: the tick draws at once instead of at its timeout.
+        # A tick that timed out drew at c + 0.25 (c: its clock time); the next one waits from
+        # c + 0.5 to c + 0.75, i.e. from 0.25 to 0.5 s after that draw.
+        n = len(ticks)
+        while len(ticks) == n:
+            time.sleep(0.005)
+        t_draw = ticks[-1]
+        time.sleep(max(0.0, t_draw + 0.3 - time.monotonic()))
+        n = len(ticks)
+        t_tap = time.monotonic()
         feed.taps[0](None)
-        assert dash._fresh.is_set() or dash.updates > quiet
+        time.sleep(0.4)
+        assert len(ticks) > n
+        assert t_tap < t_draw + 0.45  # (the tap did fall inside that wait)
+        assert ticks[n] - t_tap < 0.12  # woken by the batch, not by the timeout at t_draw + 0.5
         dash.stop()
         assert feed.taps == []  # the tap is removed with the dashboard
         app.stop()
