@@ -30,9 +30,10 @@ class RowBuffer:
         if keep_rows < 1:
             raise ValueError("keep_rows must be >= 1")
         self.keep_rows = int(keep_rows)
-        # appends between two moves; a move copies keep_rows, so the copy per appended row
-        # stays at keep_rows / spare_rows (1 with the default)
-        self.spare_rows = int(spare_rows if spare_rows is not None else keep_rows)
+        # rows appended between two moves. A move copies keep_rows (4 per appended row with
+        # the default); memory stays within 1.25 x keep_rows, and resident memory saw-tooths
+        # by a quarter of it instead of doubling before each move.
+        self.spare_rows = max(1, int(spare_rows if spare_rows is not None else keep_rows // 4))
         self._cols: dict[str, np.ndarray] = {}
         self._start = 0  # first kept row in the arrays
         self._end = 0  # one past the last row
