@@ -160,7 +160,7 @@ class Dashboard:
                 self.plots[key] = self._uplot(gui, title, series)
             # Plain HTML, not markdown: it changes on every update, and the browser's markdown
             # pipeline costs several ms per change where HTML costs a fraction of one.
-            self.clock_md = gui.add_html(_clock_html("newest frame: —"))
+            self.clock_html = gui.add_html(_clock_html("newest frame: —"))
         with panel.add_tab("Template"):
             self.template_img = gui.add_image(np.full((240, 320, 3), 255, np.uint8), format="png")
             self.pred_plot = gui.add_uplot(
@@ -385,7 +385,7 @@ class Dashboard:
                 self._update_robot(tel, stale)
                 self._update_plots(tel)
                 self.updates += 1
-                self.clock_md.content = _clock_html(
+                self.clock_html.content = _clock_html(
                     f"newest frame: {newest:.3f} (unix s) · page update {self.updates} · "
                     f"{1000 * (time.time() - newest):.0f} ms old when sent"
                 )

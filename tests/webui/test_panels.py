@@ -142,7 +142,7 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         z = dash.plots["height"].data
         assert len(z) == len(PLOTS["height"][1]) + 2  # t, z, stance
         assert z[0][-1] == 0.0 and np.nanmax(z[1]) < 0.2
-        assert "newest frame:" in dash.clock_md.content
+        assert "newest frame:" in dash.clock_html.content
         assert dash.body.position[2] == pytest.approx(z[1][-1], abs=0.01)
         # the 2-D robot is drawn in the same update: its hip at the newest height
         import xml.etree.ElementTree as ET
@@ -221,7 +221,7 @@ def test_dashboard_draws_provisional_rows_and_feeds_the_overlay_final_ones(sim_t
         t = dash.plots["height"].data[0]
         # the charts reach the newest (provisional) row: x axis is seconds before it
         assert t[-1] == 0.0
-        drawn = float(dash.clock_md.content.split("newest frame: ")[1].split()[0])
+        drawn = float(dash.clock_html.content.split("newest frame: ")[1].split()[0])
         window, n = feed.last  # what the update drew
         newest = window.meta.t0_unix + float(window.t[-1])
         assert drawn == pytest.approx(newest, abs=0.05)
