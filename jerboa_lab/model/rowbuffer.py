@@ -3,12 +3,14 @@
 The live converter appends a few dozen rows per update and the dashboard reads the newest
 seconds 25 times a second. Concatenating parts on every read cost a copy of everything read;
 here a read is one slice per column. Space a reader may hold is never written again: when the
-arrays are full, the newest ``keep_rows`` move to new arrays, and views taken before stay valid
-(they keep the old arrays alive until dropped).
+arrays are full, the newest ``keep_rows`` move to other arrays, and views taken before stay
+valid. The arrays moved from are reused at the next move when no view of them is left (a
+reference count), so a long session allocates nothing after its first moves.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 
 import numpy as np
@@ -23,6 +25,12 @@ def _unknown(dtype: np.dtype, n: int) -> np.ndarray:
     return np.full(n, -1, dtype)
 
 
+def _unreferenced(cols: Mapping[str, np.ndarray]) -> bool:
+    """True if nothing but ``cols`` holds these arrays (no reader's view is left)."""
+    # the references counted for each: the mapping's, the generator's variable, the argument
+    return all(sys.getrefcount(a) <= 3 for a in cols.values())
+
+
 class RowBuffer:
     """The newest ``keep_rows`` rows of equal-length named columns."""
 
@@ -35,6 +43,7 @@ class RowBuffer:
         # by a quarter of it instead of doubling before each move.
         self.spare_rows = max(1, int(spare_rows if spare_rows is not None else keep_rows // 4))
         self._cols: dict[str, np.ndarray] = {}
+        self._spare: dict[str, np.ndarray] = {}  # the arrays of before the last move
         self._start = 0  # first kept row in the arrays
         self._end = 0  # one past the last row
 
@@ -82,11 +91,15 @@ class RowBuffer:
         s = min(self._end, max(self._start, self._end + m - self.keep_rows))
         kept = self._end - s
         cap = max(self.keep_rows, m) + self.spare_rows
+        reuse = self._spare if _unreferenced(self._spare) else {}
         new = {}
         for k, v in self._cols.items():
-            a = np.empty(cap, v.dtype)
+            a = reuse.get(k)
+            if a is None or len(a) < cap or a.dtype != v.dtype:
+                a = np.empty(cap, v.dtype)
             a[:kept] = v[s : self._end]
             new[k] = a
+        self._spare = self._cols
         self._cols, self._start, self._end = new, 0, kept
 
     def _adopt(self, columns: Mapping[str, np.ndarray]) -> None:
@@ -100,3 +113,4 @@ class RowBuffer:
             a[:n] = old[self._start : self._end] if old is not None else _unknown(a.dtype, n)
             new[k] = a
         self._cols, self._start, self._end = new, 0, n
+        self._spare = {}

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from jerboa_lab.model.rowbuffer import RowBuffer
@@ -37,3 +39,23 @@ def test_append_larger_than_keep_and_column_changes():
     assert not new["b"][:8].any() and new["b"][8:].all()
     assert np.array_equal(new["t"], np.arange(17, 27))
     assert buf.newest(0)["t"].size == 0
+
+
+def test_moves_reuse_arrays_that_no_view_holds_and_never_those_a_view_holds():
+    # weak references: the test must not hold the arrays itself
+    buf = RowBuffer(10, spare_rows=5)
+    buf.append(_rows(0, 10))
+    first = weakref.ref(buf._cols["t"])
+    buf.append(_rows(10, 16))  # full (10 + 6 > 15): moves to new arrays
+    second = weakref.ref(buf._cols["t"])
+    assert buf._cols["t"] is not first()
+    buf.append(_rows(16, 22))  # full again: nothing holds the first arrays, so they come back
+    assert buf._cols["t"] is first()
+    held = buf.newest(4)  # a reader's view of the current (first) arrays
+    before = held["t"].copy()
+    buf.append(_rows(22, 28))  # moves to the second arrays
+    assert buf._cols["t"] is second()
+    buf.append(_rows(28, 34))  # the first arrays are held by the view: fresh ones
+    assert buf._cols["t"] is not first() and buf._cols["t"] is not second()
+    assert np.array_equal(held["t"], before)  # the reader's rows never changed
+    assert np.array_equal(buf.newest()["t"], np.arange(24, 34))
