@@ -115,8 +115,7 @@ ARRIVAL_HOOK = """
       const now = Date.now() / 1000;
       const msgs = (ev.data && ev.data.messages) || [];
       for (const m of msgs) {
-        const u = m && m.updates;
-        const c = u && (typeof u.content === 'string' ? u.content : u._markdown);
+        const c = m && m.updates && m.updates.content;  // the clock is an HTML element
         if (typeof c === 'string') {
           const r = rx.exec(c);
           if (r) window.__arrivals[r[1]] = now;

@@ -796,10 +796,11 @@ class LiveTelemetry:
 
     def _newest(self, n: int | None, then: Telemetry | None = None) -> Telemetry:
         """The newest ``n`` final rows (all if None), then the rows of ``then``; as views."""
-        if then is not None and len(then) and not len(self._buf):
-            return Telemetry(then.columns, self.meta)
-        cols = self._buf.newest(n, then.columns if then is not None and len(then) else None)
-        return Telemetry(cols, self.meta) if cols else Telemetry.empty(self.meta)
+        if not len(self._buf):
+            return (
+                Telemetry.empty(self.meta) if then is None else Telemetry(then.columns, self.meta)
+            )
+        return Telemetry(self._buf.newest(n, None if then is None else then.columns), self.meta)
 
     def window(self, seconds: float | None = None) -> Telemetry:
         """The newest ``seconds`` of final telemetry (all kept rows if None)."""
@@ -816,6 +817,5 @@ class LiveTelemetry:
         """
         self.update()
         n = None if seconds is None else int(seconds * self.rate)
-        tel = self._newest(n, self._tail)
-        final = len(self._buf) if n is None else min(n, len(self._buf))
-        return tel, len(tel) - final
+        tail = self._tail if self._tail is not None and len(self._tail) else None
+        return self._newest(n, tail), 0 if tail is None else len(tail)

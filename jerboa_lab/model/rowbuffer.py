@@ -16,15 +16,6 @@ from collections.abc import Mapping
 import numpy as np
 
 
-def _unknown(dtype: np.dtype, n: int) -> np.ndarray:
-    """``n`` 'unknown' values of a column type: NaN, -1 or False."""
-    if dtype.kind == "f":
-        return np.full(n, np.nan, dtype)
-    if dtype.kind == "b":
-        return np.zeros(n, dtype)
-    return np.full(n, -1, dtype)
-
-
 def _unreferenced(cols: Mapping[str, np.ndarray]) -> bool:
     """True if nothing but ``cols`` holds these arrays (no reader's view is left)."""
     # the references counted for each: the mapping's, the generator's variable, the argument
@@ -51,12 +42,18 @@ class RowBuffer:
         return self._end - self._start
 
     def append(self, columns: Mapping[str, np.ndarray]) -> None:
-        """Copy rows in (every column the same length); drop rows beyond ``keep_rows``."""
+        """Copy rows in (every column the same length); drop rows beyond ``keep_rows``.
+
+        The first append fixes the columns; later ones must bring the same (the live converter
+        always produces the whole telemetry schema).
+        """
         m = len(next(iter(columns.values()))) if columns else 0
         if m == 0:
             return
-        if set(columns) != set(self._cols):
-            self._adopt(columns)
+        if not self._cols:
+            cap = self.keep_rows + self.spare_rows
+            self._cols = {k: np.empty(cap, np.asarray(v).dtype) for k, v in columns.items()}
+        self._check(columns)
         cap = len(next(iter(self._cols.values())))
         if self._end + m > cap:
             self._move(m)
@@ -76,7 +73,8 @@ class RowBuffer:
         before then (provisional rows, replaced by their final values of the same times).
         """
         m = 0
-        if then is not None and self._cols and set(then) == set(self._cols):
+        if then is not None and self._cols:
+            self._check(then)
             m = len(next(iter(then.values())))
             if self._end + m > len(next(iter(self._cols.values()))):
                 self._move(m)
@@ -102,15 +100,8 @@ class RowBuffer:
         self._spare = self._cols
         self._cols, self._start, self._end = new, 0, kept
 
-    def _adopt(self, columns: Mapping[str, np.ndarray]) -> None:
-        """A change of column set: new columns are 'unknown' in earlier rows, gone ones dropped."""
-        n = len(self)
-        cap = self.keep_rows + self.spare_rows
-        new = {}
-        for k, v in columns.items():
-            a = np.empty(cap, np.asarray(v).dtype)
-            old = self._cols.get(k)
-            a[:n] = old[self._start : self._end] if old is not None else _unknown(a.dtype, n)
-            new[k] = a
-        self._cols, self._start, self._end = new, 0, n
-        self._spare = {}
+    def _check(self, columns: Mapping[str, np.ndarray]) -> None:
+        if columns.keys() != self._cols.keys():
+            raise ValueError(
+                f"columns {sorted(columns)} differ from the buffer's {sorted(self._cols)}"
+            )

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -253,16 +253,11 @@ class VerticalTemplate:
         # h_kappa is monotone: try a bracket of a factor 2 around the fixed point first (kappa
         # near 1, the usual question: fewer stance integrations), then the wide one
         brackets = [(0.5 * c0, 2.0 * c0), (1e-3 * c0, 1e2 * c0)]
-        gains = [
-            (float(self.velocity_gain(lo)), float(self.velocity_gain(hi)))
-            for lo, hi in brackets[:1]
-        ]
+        gain_at = cache(lambda c: float(self.velocity_gain(c)))  # each end integrated once
         out = np.full(k.size, np.nan)
         for i, ki in enumerate(k.ravel()):
-            for j, (lo, hi) in enumerate(brackets):
-                if j == len(gains):
-                    gains.append((float(self.velocity_gain(lo)), float(self.velocity_gain(hi))))
-                g_lo, g_hi = gains[j]
+            for lo, hi in brackets:
+                g_lo, g_hi = gain_at(lo), gain_at(hi)
                 if min(g_lo, g_hi) < ki < max(g_lo, g_hi):
                     out[i] = brentq(
                         lambda c, ki=ki: float(self.velocity_gain(c)) - ki,

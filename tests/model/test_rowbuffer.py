@@ -3,6 +3,7 @@ from __future__ import annotations
 import weakref
 
 import numpy as np
+import pytest
 
 from jerboa_lab.model.rowbuffer import RowBuffer
 
@@ -28,17 +29,28 @@ def test_keeps_the_newest_rows_in_order_across_moves():
         assert np.array_equal(view["t"], np.arange(max(0, hi - 50), hi))
 
 
-def test_append_larger_than_keep_and_column_changes():
+def test_append_larger_than_keep_and_other_columns_refused():
     buf = RowBuffer(10)
     buf.append(_rows(0, 25))
     assert np.array_equal(buf.newest()["t"], np.arange(15, 25))
     assert buf.newest(3)["t"].tolist() == [22.0, 23.0, 24.0]
-    buf.append({**_rows(25, 27), "x": np.array([1.5, 2.5]), "b": np.array([True, True])})
-    new = buf.newest()
-    assert np.isnan(new["x"][:8]).all() and new["x"][8:].tolist() == [1.5, 2.5]
-    assert not new["b"][:8].any() and new["b"][8:].all()
-    assert np.array_equal(new["t"], np.arange(17, 27))
     assert buf.newest(0)["t"].size == 0
+    with pytest.raises(ValueError, match="differ"):
+        buf.append({**_rows(25, 27), "x": np.array([1.5, 2.5])})
+    with pytest.raises(ValueError, match="differ"):
+        buf.newest(3, then={"t": np.array([25.0])})
+    assert np.array_equal(buf.newest()["t"], np.arange(15, 25))  # nothing half-written
+
+
+def test_rows_after_the_kept_ones_are_read_but_not_kept():
+    buf = RowBuffer(10, spare_rows=5)
+    buf.append(_rows(0, 8))
+    view = buf.newest(3, then=_rows(8, 10))
+    assert view["t"].tolist() == [5.0, 6.0, 7.0, 8.0, 9.0]
+    assert len(buf) == 8
+    buf.append(_rows(8, 9))  # the next append writes where the provisional rows were
+    assert buf.newest()["t"].tolist() == list(map(float, range(9)))
+    assert buf.newest(2, then=_rows(9, 17))["t"].tolist() == list(map(float, range(7, 17)))
 
 
 def test_moves_reuse_arrays_that_no_view_holds_and_never_those_a_view_holds():

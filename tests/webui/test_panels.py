@@ -218,11 +218,11 @@ def test_dashboard_draws_provisional_rows_and_feeds_the_overlay_final_ones(sim_t
         dash = Dashboard(app, feed, profile, overlay=overlay)
         time.sleep(1.0)
         dash.update()
-        t = dash.plots["height"].data[0]
-        # the charts reach the newest (provisional) row: x axis is seconds before it
-        assert t[-1] == 0.0
         drawn = float(dash.clock_html.content.split("newest frame: ")[1].split()[0])
         window, n = feed.last  # what the update drew
+        # the charts end at the newest (provisional) row, not at the last final one
+        z = dash.plots["height"].data[1]
+        assert z[-1] == window["z_m"][-1] != window["z_m"][-1 - n]
         newest = window.meta.t0_unix + float(window.t[-1])
         assert drawn == pytest.approx(newest, abs=0.05)
         # the overlay was handed the final rows only: N grid steps older than the drawn one
