@@ -2,7 +2,7 @@
 
 The composition figure follows the paper: one column per template (vertical phase plane, leg
 angle, pitch a1, shape a2), one row per group, mean +- std of the strides aligned at TD, stance
-shaded, and the 1-DOF template's prediction in black (from :mod:`jerboa_lab.sim2d.templates`):
+shaded, and the 1-DOF template's prediction in black (from :mod:`jerboa_lab.templates`):
 the vertical limit cycle offset by the static sag g/omega^2 and ending where the leg force
 vanishes, the fore-aft template's constant-rate sweep v1 T_s / rho_l, and the HIR hybrid system
 (pitch controlled in stance, shape in flight) started from the measured mean TD state.
@@ -62,7 +62,7 @@ def _gains(avg: GroupAverage, profile: Any) -> dict[str, float]:
 
 def _predictions(avg: GroupAverage, profile: Any) -> dict[str, Any]:
     """Template predictions for one group, on the group's own time axis (seconds from TD)."""
-    from jerboa_lab.sim2d import templates as tp
+    from jerboa_lab import templates as tp
 
     out: dict[str, Any] = {}
     gains = _gains(avg, profile)

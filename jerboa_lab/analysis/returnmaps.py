@@ -1,5 +1,5 @@
 """Return maps x[n+1] = f(x[n]) from the stride table: fitted Jacobian, fixed point, eigenvalues
-with bootstrap confidence intervals, the templates' predictions (from :mod:`jerboa_lab.sim2d.templates`)
+with bootstrap confidence intervals, the templates' predictions (from :mod:`jerboa_lab.templates`)
 and a verdict: stable / unstable / inconclusive / not enough strides.
 
 The map is fitted as an affine map ``x[n+1] = A x[n] + b`` by least squares over pairs of
@@ -321,7 +321,7 @@ def template_predictions(table: Any, profile: Any = None) -> dict[str, np.ndarra
     zeta for k and the measured median stance and flight times.
     """
     from jerboa_lab.model.profile import load_profile
-    from jerboa_lab.sim2d import templates as tp
+    from jerboa_lab import templates as tp
 
     prof = load_profile(profile)
     v = table[table["valid"]] if len(table) else table

@@ -186,7 +186,7 @@ def _prediction(
 ) -> dict[str, np.ndarray]:
     """Template predictions: the vertical template's stance from the mean TD rate, a linear leg
     sweep through stance (θ̈1 ≈ 0), and the attitude targets a = 0."""
-    from jerboa_lab.sim2d.templates import VerticalTemplate
+    from jerboa_lab.templates import VerticalTemplate
 
     e0 = entries[0]
     pred: dict[str, np.ndarray] = {"a1": np.zeros_like(grid), "a2": np.zeros_like(grid)}

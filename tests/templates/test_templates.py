@@ -15,7 +15,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from jerboa_lab.model.profile import load_profile
-from jerboa_lab.sim2d.templates import (
+from jerboa_lab.templates import (
     ForeAftTemplate,
     TemplateError,
     VerticalTemplate,
@@ -296,7 +296,7 @@ def test_hw_is_leg_polar_velocity_and_singular_line(fa):
     # Jacobian: analytic vs numerical, determinant 1 + v2 (T_s/(2 rho_l) + k_p)
     rng = np.random.default_rng(5)
     vv = np.stack([rng.uniform(-1, 1.5, 30), rng.uniform(-3, -0.2, 30)], -1)
-    from jerboa_lab.sim2d.templates import numerical_jacobian
+    from jerboa_lab.templates import numerical_jacobian
 
     jn = numerical_jacobian(fa.hw, vv)
     np.testing.assert_allclose(fa.hw_jacobian(vv), jn, atol=1e-8)
