@@ -2,7 +2,7 @@
 
 For each rate and body, two figures from the same run:
 
-- ``sim -o run.mcap``: the command's own pipeline (``jerboa_lab.cli.sim.simulate_to_file`` with
+- ``sim -o run.mcap``: the command's own pipeline (``jerboa_lab.sim2d.tofile.simulate_to_file`` with
   the CLI's default bus options, ``--keep-going``), physics + firmware + frames + MCAP + truth;
 - the reference: physics + controller alone (``SimLoop.advance``, 500 Hz control), the bare model.
 
@@ -64,10 +64,11 @@ def measure(
     repeats: int = 5,
 ) -> tuple[dict[tuple[str, int], dict[str, float]], dict[int, str]]:
     """Per (body, rate): median CPU/wall RTF of sim -o and of the loop alone; refused rates."""
-    from jerboa_lab.cli.sim import add_arguments, bus_options, simulate_to_file
+    from jerboa_lab.cli.sim import add_arguments, bus_options
     from jerboa_lab.errors import ConfigError
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.sim2d.params import SimParams
+    from jerboa_lab.sim2d.tofile import simulate_to_file
 
     profile = load_profile()
     parser = argparse.ArgumentParser()

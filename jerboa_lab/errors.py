@@ -48,3 +48,25 @@ class SafetyError(JerboaError, PermissionError):
 
 class ConfigError(JerboaError, ValueError):
     """A command-line option or mapping file has an invalid value."""
+
+
+class OutputExistsError(JerboaError, FileExistsError):
+    """An output file or folder exists and the caller did not allow replacing it."""
+
+    def __init__(self, path: object, fix: str = "choose another name or allow overwriting"):
+        self.path = str(path)
+        super().__init__(f"{self.path} exists; {fix}")
+
+
+class PreconditionError(JerboaError, ValueError):
+    """An estimate cannot hold on this data: ``figure`` measured ``value``, outside ``limit``.
+
+    The message says what is wrong, names the figure that failed with its value and limit, and
+    what to change.
+    """
+
+    def __init__(self, msg: str, figure: str, value: float, limit: str):
+        self.figure = figure
+        self.value = value
+        self.limit = limit
+        super().__init__(msg)

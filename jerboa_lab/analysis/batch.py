@@ -1,19 +1,30 @@
 """Many logs -> one stride table: a per-file job run in a process pool or on a Dask cluster.
 
 The per-file job (:func:`analyze_file`) is the same everywhere: load the log, segment it, build
-its stride table. :func:`run_pool` runs it over local processes (``--jobs``), :func:`run_dask` over
-a ``distributed`` cluster (``--dask tcp://scheduler:8786``), writing a partitioned Parquet dataset
-that DuckDB or pandas can query.
+its stride table, and name what was wrong with the file (no frame of the profile, no strides,
+damage) in ``warnings``. :func:`run_pool` runs it over local processes (``--jobs``),
+:func:`run_dask` over a ``distributed`` cluster (``--dask tcp://scheduler:8786``).
+
+:func:`write_table` writes the stacked table atomically (a temporary file, then a rename);
+:func:`write_dataset` a partitioned Parquet dataset that DuckDB or pandas can query, one partition
+per input keyed by its name and content hash (``file=run.mcap-<sha256[:12]>``), so two inputs
+never share a partition and the same input always lands in the same one. Every row carries its
+``source_path`` and ``source_sha256``; the dataset's ``_jerboa_dataset.json`` lists every
+partition's source and the inputs of the last write that failed or gave no strides.
 """
 
 from __future__ import annotations
 
 import contextlib
 import glob
+import hashlib
+import json
 import os
+import shutil
 import sys
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,6 +46,12 @@ __all__ = [
     "run_pool",
     "run_dask",
     "write_table",
+    "write_dataset",
+    "DatasetWrite",
+    "dataset_sources",
+    "partition_key",
+    "file_sha256",
+    "MANIFEST",
     "concat_results",
 ]
 
@@ -63,6 +80,7 @@ class StrideJob:
     samples: int = 100  # grid points (per phase, or over t_max)
     t_max: float = 1.0  # time alignment window, s (trimmed later to the strides' length)
     csv_rows: bool = False  # also format the table as CSV rows in the worker (see write_table)
+    strict: bool = False  # a damaged or cut CAN-log line fails the file (default: skip, warn)
 
 
 @dataclass
@@ -76,6 +94,18 @@ class FileResult:
     duration_s: float = 0.0
     samples: Any = None  # StrideSamples, for reports
     csv: str | None = None  # the table as CSV rows without header (StrideJob.csv_rows)
+    warnings: list[str] = field(default_factory=list)  # no frame of the profile, no strides, damage
+    source_path: str = ""  # the input's absolute path
+    sha256: str = ""  # of the input's bytes
+
+    @property
+    def status(self) -> str:
+        """``failed`` (no table), ``empty`` (no strides), ``warned`` or ``ok``."""
+        if self.table is None:
+            return "failed"
+        if not len(self.table):
+            return "empty"
+        return "warned" if self.warnings else "ok"
 
 
 def _is_log(p: Path) -> bool:
@@ -123,15 +153,45 @@ def expand_inputs(specs: Iterable[str | Path], exclude: Iterable[str | Path] = (
     return uniq
 
 
-def analyze_telemetry(tel: Any, job: StrideJob, name: str) -> FileResult:
-    """The job's analysis step on a table already in memory."""
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (its identity in a dataset, whatever its name)."""
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _telemetry_warnings(tel: Any) -> list[str]:
+    """What a loaded log lacked or lost: no frame of the profile's bus, truncation, damage."""
+    out: list[str] = []
+    ex = tel.meta.extra
+    if not len(tel):
+        out.append("no frame of the robot profile's messages in this file (wrong bus or profile?)")
+    if ex.get("truncated"):
+        out.append("the file is truncated (a recorder that died): its end is missing")
+    out.extend(f"damaged: {p}" for p in ex.get("problems", ()) or ())
+    return out
+
+
+def analyze_telemetry(
+    tel: Any, job: StrideJob, name: str, *, source_path: str = "", sha256: str = ""
+) -> FileResult:
+    """The job's analysis step on a table already in memory. With ``source_path`` and
+    ``sha256`` every row carries them (columns ``source_path``, ``source_sha256``)."""
     from jerboa_lab.analysis.strides import analyze
 
+    warnings = _telemetry_warnings(tel)
     a = analyze(tel, job.profile, events=job.events, fit_leg=job.fit_leg, file=name)
-    r = FileResult(name, a.table, "", a.leg_fit, float(tel.duration_s))
+    table = a.table
+    if source_path or sha256:
+        at = list(table.columns).index("file") + 1 if "file" in table else 0
+        table.insert(at, "source_path", source_path)
+        table.insert(at + 1, "source_sha256", sha256)
+    if len(tel) and not len(table):
+        warnings.append(f"no strides in {tel.duration_s:.1f} s of telemetry")
+    r = FileResult(name, table, "", a.leg_fit, float(tel.duration_s), warnings=warnings)
+    r.source_path, r.sha256 = source_path, sha256
     if job.csv_rows:  # formatting floats is most of a CSV's cost: done here, in parallel
-        r.csv = a.table.to_csv(index=False, header=False)
-    if job.align:
+        r.csv = table.to_csv(index=False, header=False)
+    if job.align and len(table):
         from jerboa_lab.analysis.averages import stride_samples
 
         r.samples = stride_samples(a, align=job.align, n=job.samples, t_max=job.t_max)
@@ -154,18 +214,32 @@ def analysis_columns() -> tuple[str, ...]:
     return ANALYSIS_COLUMNS + tuple(f"gain_{g}" for g in GAIN_NAMES)
 
 
+def _without_path(msg: str, path: str | Path) -> str:
+    """The message without a leading ``path: `` (the caller names the path once)."""
+    for prefix in (f"{path}: ", f"{Path(path).resolve()}: "):
+        if msg.startswith(prefix):
+            return msg[len(prefix) :]
+    return msg
+
+
 def analyze_file(path: str | Path, job: StrideJob = StrideJob()) -> FileResult:
-    """Load one log and build its stride table. Errors come back in ``error``, never raised, so
-    one broken file does not stop a batch."""
+    """Load one log and build its stride table. Errors come back in ``error`` (without the
+    path, which the caller names once), never raised, so one broken file does not stop a batch;
+    an unexpected exception is reported as an internal error of that file."""
     import jerboa_lab
 
+    src = str(Path(path).resolve())
     try:
-        tel = jerboa_lab.load(path, profile=job.profile)
-        return analyze_telemetry(tel, job, str(path))
+        sha = file_sha256(path)
+        tel = jerboa_lab.load(path, profile=job.profile, strict=job.strict)
+        return analyze_telemetry(tel, job, str(path), source_path=src, sha256=sha)
     except JerboaError as e:
-        return FileResult(str(path), None, str(e))
+        return FileResult(str(path), None, _without_path(str(e), path), source_path=src)
     except OSError as e:
-        return FileResult(str(path), None, f"{e.strerror or e}")
+        return FileResult(str(path), None, f"{e.strerror or e}", source_path=src)
+    except Exception as e:  # a bug on one file: named, and the batch goes on
+        msg = f"internal error {type(e).__name__}: {e} (please report it with this file)"
+        return FileResult(str(path), None, msg, source_path=src)
 
 
 def _progress(total: int, enabled: bool, desc: str) -> Any:
@@ -302,19 +376,19 @@ def concat_results(results: Sequence[FileResult]) -> Any:
     return pd.concat(tables, ignore_index=True)
 
 
-def _partition_name(path: str) -> str:
+def _safe_name(path: str) -> str:
     stem = Path(path).name
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in stem)
 
 
-def _dask_task(path: str, job: StrideJob, out_dir: str | None) -> FileResult:
-    """Per-file job on a Dask worker; with ``out_dir`` it also writes its own Parquet partition."""
-    r = analyze_file(path, job)
-    if out_dir is not None and r.table is not None:
-        part = Path(out_dir) / f"file={_partition_name(path)}"
-        part.mkdir(parents=True, exist_ok=True)
-        r.table.drop(columns=["file"]).to_parquet(part / "part-0.parquet", index=False)
-    return r
+def partition_key(path: str | Path, sha256: str) -> str:
+    """``<file name>-<first 12 hex of its SHA-256>``: unique per content, stable across runs."""
+    return f"{_safe_name(str(path))}-{sha256[:12]}"
+
+
+def _dask_task(path: str, job: StrideJob) -> FileResult:
+    """Per-file job on a Dask worker."""
+    return analyze_file(path, job)
 
 
 def run_dask(
@@ -328,9 +402,10 @@ def run_dask(
 ) -> list[FileResult]:
     """Run the per-file job on a Dask ``distributed`` cluster (the paths must be readable there).
 
-    With ``out_dir`` every worker writes ``out_dir/file=<name>/part-0.parquet`` (hive partitioning),
-    which ``pandas.read_parquet(out_dir)`` or DuckDB's ``read_parquet('out_dir/**/*.parquet',
-    hive_partitioning = true)`` read back as one table.
+    With ``out_dir`` the tables are written with :func:`write_dataset` as they come back
+    (hive partitioning, ``out_dir/file=<key>/part-0.parquet``), which ``pandas.read_parquet``
+    or DuckDB's ``read_parquet('out_dir/**/*.parquet', hive_partitioning = true)`` read back
+    as one table.
     """
     try:
         from distributed import Client, as_completed
@@ -344,9 +419,8 @@ def run_dask(
             client = Client(address, timeout="10s")
         except OSError as e:
             raise ConfigError(f"cannot reach the Dask scheduler at {address}: {e}") from e
-    out = str(Path(out_dir).resolve()) if out_dir is not None else None
     try:
-        futs = [client.submit(_dask_task, str(p), job, out, pure=False) for p in paths]
+        futs = [client.submit(_dask_task, str(p), job, pure=False) for p in paths]
         index = {f.key: i for i, f in enumerate(futs)}
         results: list[FileResult | None] = [None] * len(paths)
         bar = _progress(len(paths), progress, "strides (dask)")
@@ -359,7 +433,10 @@ def run_dask(
     finally:
         if own:
             client.close()
-    return [r for r in results if r is not None]
+    done = [r for r in results if r is not None]
+    if out_dir is not None:
+        write_dataset(out_dir, done)
+    return done
 
 
 def _csv_parts(df: Any, results: Sequence[FileResult] | None) -> list[str] | None:
@@ -378,33 +455,200 @@ def _csv_parts(df: Any, results: Sequence[FileResult] | None) -> list[str] | Non
     return [r.csv for r in parts if r.csv is not None]
 
 
+def _inputs_doc(results: Sequence[FileResult]) -> list[dict[str, Any]]:
+    """Per input: path, status, strides and what was wrong (for a dataset's or table's metadata)."""
+    return [
+        {
+            "path": r.path,
+            "source_path": r.source_path,
+            "source_sha256": r.sha256,
+            "status": r.status,
+            "strides": 0 if r.table is None else int(len(r.table)),
+            "error": r.error,
+            "warnings": list(r.warnings),
+        }
+        for r in results
+    ]
+
+
+def _tmp_beside(out: Path) -> Path:
+    """A hidden temporary name in ``out``'s folder (the rename onto ``out`` stays on one disk;
+    dataset readers skip names starting with a dot)."""
+    return out.with_name(f".{out.name}.tmp-{os.getpid()}")
+
+
+@contextlib.contextmanager
+def _atomic(out: Path) -> Iterator[Path]:
+    """Yield a temporary path; on success rename it onto ``out``, on failure remove it, so
+    ``out`` is either the old file or the complete new one, never half-written."""
+    tmp = _tmp_beside(out)
+    try:
+        yield tmp
+        os.replace(tmp, out)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
 def write_table(df: Any, out: str | Path, results: Sequence[FileResult] | None = None) -> Path:
-    """Write the stride table: ``.csv``, ``.parquet``, or a folder -> partitioned Parquet by file.
+    """Write the stride table atomically: ``.csv`` or ``.parquet`` (a folder: :func:`write_dataset`).
 
     For ``.csv``, ``results`` whose workers formatted their rows (``StrideJob(csv_rows=True)``)
     are written as they are, after the header: the same bytes as ``df.to_csv``, formatted in
-    parallel.
+    parallel. A ``.parquet`` carries the inputs (status, strides, errors) in its schema
+    metadata under ``jerboa_lab.inputs``.
     """
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix == ".csv":
         out.parent.mkdir(parents=True, exist_ok=True)
         parts = _csv_parts(df, results)
-        if parts is None:
-            df.to_csv(out, index=False)
-        else:
-            with out.open("w", encoding="utf-8", newline="") as fh:
-                fh.write(df.iloc[:0].to_csv(index=False))
-                fh.writelines(parts)
+        with _atomic(out) as tmp:
+            if parts is None:
+                df.to_csv(tmp, index=False)
+            else:
+                with tmp.open("w", encoding="utf-8", newline="") as fh:
+                    fh.write(df.iloc[:0].to_csv(index=False))
+                    fh.writelines(parts)
     elif suffix in (".parquet", ".pq"):
+        import pyarrow.parquet as pq
+
+        from jerboa_lab.model.arrow import strides_arrow
+
         out.parent.mkdir(parents=True, exist_ok=True)
-        df.to_parquet(out, index=False)
+        table = strides_arrow(df)  # NULL for missing values, units in the field metadata
+        md = dict(table.schema.metadata or {})
+        md[b"jerboa_lab.inputs"] = json.dumps(_inputs_doc(results or [])).encode()
+        with _atomic(out) as tmp:
+            pq.write_table(table.replace_schema_metadata(md), tmp)
     elif suffix == "":
-        out.mkdir(parents=True, exist_ok=True)
-        for name, part in df.groupby("file", sort=False):
-            d = out / f"file={_partition_name(str(name))}"
-            d.mkdir(exist_ok=True)
-            part.drop(columns=["file"]).to_parquet(d / "part-0.parquet", index=False)
+        write_dataset(out, results or [])
     else:
         raise ConfigError(f"{out}: write .csv, .parquet, or a folder name for a Parquet dataset")
     return out
+
+
+MANIFEST = "_jerboa_dataset.json"
+"""The dataset's own record (readers skip names starting with ``_``): every partition's source
+and the inputs of the last write."""
+
+
+@dataclass
+class DatasetWrite:
+    """What :func:`write_dataset` did, partition keys (``file=<key>``) in each list."""
+
+    out: Path
+    written: list[str] = field(default_factory=list)
+    replaced: list[str] = field(default_factory=list)  # old partitions of the same inputs, removed
+    left: list[str] = field(default_factory=list)  # old partitions of inputs not given, kept
+    removed: list[str] = field(default_factory=list)  # old partitions of inputs not given (clean)
+    kept_failed: list[str] = field(default_factory=list)  # old partitions of inputs that failed now
+
+
+def _read_manifest(out: Path) -> dict[str, Any]:
+    m = out / MANIFEST
+    if not m.exists():
+        return {}
+    try:
+        return json.loads(m.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise InputFormatError(f"{m}: unreadable dataset record ({e}); move it away") from e
+
+
+def dataset_sources(out: str | Path) -> dict[str, str | None]:
+    """The partitions of an existing dataset: key -> absolute source path (None when unknown,
+    e.g. a dataset written before the record existed). Empty for a missing folder; a folder
+    that holds other things is refused, so a dataset never lands in a folder of logs."""
+    out = Path(out)
+    if not out.exists():
+        return {}
+    if not out.is_dir():
+        raise ConfigError(f"{out} is a file, not a dataset folder; give a folder name")
+    parts = {
+        d.name[len("file=") :] for d in out.iterdir() if d.is_dir() and d.name.startswith("file=")
+    }
+    man = _read_manifest(out)
+    if not man and not parts and any(out.iterdir()):
+        raise ConfigError(
+            f"{out} is a folder that holds other files, not a stride dataset; "
+            "give a new or empty folder"
+        )
+    known = man.get("partitions", {})
+    return {k: (known.get(k) or {}).get("source_path") for k in sorted(parts)}
+
+
+def _write_partition(d: Path, table: Any) -> None:
+    import pyarrow.parquet as pq
+
+    from jerboa_lab.model.arrow import strides_arrow
+
+    d.mkdir(parents=True, exist_ok=True)
+    with _atomic(d / "part-0.parquet") as tmp:
+        pq.write_table(strides_arrow(table), tmp)
+
+
+def write_dataset(
+    out: str | Path, results: Sequence[FileResult], *, clean: bool = False
+) -> DatasetWrite:
+    """Write or update a partitioned Parquet dataset, one partition per input with strides.
+
+    Each partition ``file=<key>/part-0.parquet`` (key from :func:`partition_key`) is written
+    to a temporary file and renamed. Old partitions of the inputs given (same source path, or
+    same key) are replaced, except those of inputs that failed this time, which are kept;
+    old partitions of inputs not given are left (``clean=True`` removes them). The record
+    ``_jerboa_dataset.json`` is rewritten atomically last.
+    """
+    out = Path(out)
+    before = dataset_sources(out)
+    man = _read_manifest(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = DatasetWrite(out)
+    partitions: dict[str, Any] = dict(man.get("partitions", {}))
+    new_keys: set[str] = set()
+    for r in results:
+        if r.table is None or not len(r.table):
+            continue
+        sha = r.sha256 or "0" * 12
+        key = partition_key(r.path, sha)
+        n = 2
+        while key in new_keys:  # identical copies of one file under one name: still apart
+            key = f"{partition_key(r.path, sha)}-{n}"
+            n += 1
+        new_keys.add(key)
+        table = r.table.drop(columns=["file"])
+        if "source_path" not in table:
+            table.insert(0, "source_path", r.source_path or str(Path(r.path).resolve()))
+            table.insert(1, "source_sha256", r.sha256)
+        _write_partition(out / f"file={key}", table)
+        partitions[key] = {
+            "source_path": r.source_path,
+            "source_sha256": r.sha256,
+            "strides": int(len(table)),
+            "written_unix_s": round(time.time(), 3),
+        }
+        rep.written.append(key)
+    given = {r.source_path or str(Path(r.path).resolve()): r for r in results}
+    for key, src in before.items():
+        if key in new_keys:
+            continue
+        r = given.get(src) if src is not None else None
+        if r is not None and r.table is None:
+            rep.kept_failed.append(key)
+        elif r is not None:
+            rep.replaced.append(key)
+        elif clean:
+            rep.removed.append(key)
+        else:
+            rep.left.append(key)
+    for key in rep.replaced + rep.removed:
+        shutil.rmtree(out / f"file={key}", ignore_errors=True)
+        partitions.pop(key, None)
+    doc = {
+        "format": "jerboa-lab stride dataset",
+        "version": 1,
+        "partitions": dict(sorted(partitions.items())),
+        "last_write": {"written_unix_s": round(time.time(), 3), "inputs": _inputs_doc(results)},
+    }
+    with _atomic(out / MANIFEST) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    return rep

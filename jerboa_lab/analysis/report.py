@@ -3,8 +3,8 @@
 The composition figure follows the paper: one column per template (vertical phase plane, leg
 angle, pitch a1, shape a2), one row per group, mean +- std of the strides aligned at TD, stance
 shaded, and the 1-DOF template's prediction in black (from :mod:`jerboa_lab.templates`):
-the vertical limit cycle offset by the static sag g/omega^2 and ending where the leg force
-vanishes, the fore-aft template's constant-rate sweep v1 T_s / rho_l, and the HIR hybrid system
+the loaded vertical template's cycle (gravity in stance and flight, the leg's damper, TD at rest
+length and LO where the leg force vanishes: the stride table's events; docs/fidelity.md), the fore-aft template's constant-rate sweep v1 T_s / rho_l, and the HIR hybrid system
 (pitch controlled in stance, shape in flight) started from the measured mean TD state.
 """
 
@@ -68,9 +68,14 @@ def _predictions(avg: GroupAverage, profile: Any) -> dict[str, Any]:
     gains = _gains(avg, profile)
     tab = avg.table
     try:
-        vt = tp.VerticalTemplate.from_profile(profile, gains)
-        lc = vt.limit_cycle(gravity_mps2=profile.robot.gravity_mps2, liftoff="force")
-        out["vertical"] = (lc.chi_m, lc.chidot_mps / vt.omega_radps, lc.sag_m)
+        # the loaded vertical template (docs/fidelity.md): gravity, the damper and the stride
+        # table's events, so the curve and the table's kappa describe the same cycle
+        from jerboa_lab.templates.composition import LoadedVertical
+
+        lv = LoadedVertical.from_profile(profile, gains)
+        cyc = lv.cycle_stance
+        sag = lv.g_eff_mps2 / (lv.mass_ratio * lv.omega_radps**2)
+        out["vertical"] = (cyc.chi_m, cyc.chidot_mps / lv.omega_radps, sag)
     except (tp.TemplateError, ValueError, ArithmeticError):
         pass
     ts, tf = avg.stance_s, avg.flight_s
@@ -202,7 +207,8 @@ def composition_figure(
 
 
 def return_map_figure(maps: Mapping[str, Mapping[str, Any]]) -> Any:
-    """Scatter x[n+1] against x[n] per template and group, with the fitted map and identity."""
+    """Scatter x[n+1] against x[n] per template and group, with the fitted map (solid), the
+    template's predicted slope (dashed), the full model's (dotted) and the identity."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -229,11 +235,26 @@ def return_map_figure(maps: Mapping[str, Mapping[str, Any]]) -> Any:
                 color = _COLORS[i % len(_COLORS)]
                 ax.plot(xa, xb, ".", color=color, markersize=3, label=g)
                 lo, hi = min(lo, xa.min(), xb.min()), max(hi, xa.max(), xb.max())
+                if getattr(rm, "degenerate", None) is not None:
+                    verdicts.append(f"{g}: n/a ({rm.degenerate})")
+                    continue
                 if np.isfinite(rm.spectral_radius):
                     fp = rm.fixed_point[d]
                     slope = rm.jacobian[d, d]
                     xx = np.linspace(xa.min(), xa.max(), 2)
                     ax.plot(xx, fp + slope * (xx - fp), color=color, linewidth=0.9)
+                    # each prediction's slope beside the fitted one, through the fitted fixed
+                    # point: the real part of its eigenvalue of largest modulus (template
+                    # dashed, full model dotted)
+                    for eig, ls in ((rm.predicted_eigenvalues, "--"),
+                                    (getattr(rm, "full_model_eigenvalues", None), ":")):  # fmt: skip
+                        if eig is None:
+                            continue
+                        e = np.atleast_1d(np.asarray(eig))
+                        if not np.isfinite(np.abs(e)).all():
+                            continue
+                        sp = float(np.real(e[np.argmax(np.abs(e))]))
+                        ax.plot(xx, fp + sp * (xx - fp), color=color, linewidth=0.8, linestyle=ls)
                 verdicts.append(
                     f"{g}: {rm.verdict}"
                     + (f" (ρ={rm.spectral_radius:.2f})" if np.isfinite(rm.spectral_radius) else "")
@@ -298,9 +319,11 @@ def write_report(
     group_by: str | None = "body",
     title: str = "Jerboa Lab report",
     sources: Sequence[str] = (),
+    notes: Sequence[str] = (),
 ) -> Path:
     """Write ``.html`` (figures embedded, tables), ``.pdf`` (one page per figure + table) or
-    ``.png`` (the composition figure alone)."""
+    ``.png`` (the composition figure alone). ``notes`` (inputs that failed, gave no strides or
+    are damaged) are listed on the page and in the PDF's table page."""
     import matplotlib.pyplot as plt
 
     from jerboa_lab.analysis.returnmaps import format_verdicts
@@ -325,7 +348,7 @@ def write_report(
             with PdfPages(out) as pdf:
                 pdf.savefig(comp, bbox_inches="tight")
                 pdf.savefig(rmf, bbox_inches="tight")
-                tf = _text_figure(title, verdicts, summ)
+                tf = _text_figure(title, verdicts, summ, notes)
                 pdf.savefig(tf, bbox_inches="tight")
                 plt.close(tf)
             plt.close(rmf)
@@ -333,6 +356,12 @@ def write_report(
         imgs = [base64.b64encode(_png(f)).decode() for f in (comp, rmf)]
         plt.close(rmf)
         src = "".join(f"<li>{html.escape(s)}</li>" for s in sources)
+        if notes:
+            items = "".join(f"<li>{html.escape(s)}</li>" for s in notes)
+            src += (
+                f'</ul><h2 class="notes">Inputs left out or damaged</h2><ul class="notes">{items}'
+            )
+
         doc = f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}}
@@ -356,10 +385,13 @@ pre{{background:#f6f6f6;padding:8px;font-size:12px}}img{{max-width:100%}}</style
         plt.close(comp)
 
 
-def _text_figure(title: str, verdicts: str, summ: Any) -> Any:
+def _text_figure(title: str, verdicts: str, summ: Any, notes: Sequence[str] = ()) -> Any:
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(8.3, 11.7))
-    body = f"{title}\n\nReturn-map verdicts\n{verdicts}\n\nStride summary\n{summ.to_string(index=False, float_format=lambda v: f'{v:.4g}')}"
+    left_out = "".join(f"\n  {n}" for n in notes)
+    if left_out:
+        left_out = "\n\nInputs left out or damaged" + left_out
+    body = f"{title}{left_out}\n\nReturn-map verdicts\n{verdicts}\n\nStride summary\n{summ.to_string(index=False, float_format=lambda v: f'{v:.4g}')}"
     fig.text(0.03, 0.97, body, family="monospace", fontsize=5.5, va="top")
     return fig

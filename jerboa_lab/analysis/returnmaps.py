@@ -1,6 +1,10 @@
 """Return maps x[n+1] = f(x[n]) from the stride table: fitted Jacobian, fixed point, eigenvalues
-with bootstrap confidence intervals, the templates' predictions (from :mod:`jerboa_lab.templates`)
-and a verdict: stable / unstable / inconclusive / not enough strides.
+with bootstrap confidence intervals, the templates' predictions (from :mod:`jerboa_lab.templates`),
+the full model's (the simulator's perturbation Jacobian, computed by the CLI and passed in as
+data) and a verdict: stable / unstable / inconclusive / not enough strides / n/a (a map of a
+locked or constant coordinate). Each prediction is checked against the measured interval of the
+spectral radius; where it falls outside, the verdict table names the assumption docs/fidelity.md
+gives as the reason.
 
 The map is fitted as an affine map ``x[n+1] = A x[n] + b`` by least squares over pairs of
 consecutive valid strides of one file with the same gains; ``x* = (I - A)^-1 b``. The bootstrap
@@ -29,7 +33,37 @@ __all__ = [
     "submit_predictions",
     "template_return_maps",
     "format_verdicts",
+    "BODY_LOCKS",
+    "ASSUMPTIONS",
+    "degenerate_reason",
 ]
+
+BODY_LOCKS: dict[str, tuple[str, ...]] = {
+    "vertical": ("theta1", "x", "phi1"),
+    "point-mass": ("phi1",),
+    "planar": (),
+}
+"""The DOFs each body (stride-table ``body`` label) locks (docs/sim2d.md)."""
+
+ASSUMPTIONS: dict[str, str] = {
+    "kappa": "1-DOF vertical: the stance also depends on the tail's phase (fidelity.md#vertical)",
+    "apex": "1-DOF vertical: light tail, ballistic flight (fidelity.md#vertical)",
+    "w": "pendular stance: constant T_s, no gravity in stance (fidelity.md#fore-aft-prop-6)",
+    "speed": "pendular stance: constant T_s, no gravity in stance (fidelity.md#fore-aft-prop-6)",
+    "pitch": "HIR: exogenous clock, 1-D fit of a 2-D map (fidelity.md#attitude-hir)",
+    "shape": "HIR: exogenous clock, 1-D fit of a 2-D map (fidelity.md#attitude-hir)",
+}
+"""Map name -> the assumption docs/fidelity.md names when a prediction misses the measurement."""
+
+
+def degenerate_reason(name: str, group: str) -> str | None:
+    """Why map ``name`` means nothing on body ``group`` (a locked DOF), or None."""
+    locks = BODY_LOCKS.get(str(group), ())
+    if "x" in locks and name in ("speed", "w"):
+        return "x locked"
+    if "phi1" in locks and name == "pitch":
+        return "phi1 locked"
+    return None
 
 TEMPLATE_MAPS: dict[str, tuple[str, ...]] = {
     "kappa": ("kappa",),
@@ -58,7 +92,11 @@ class ReturnMap:
     jacobian_ci: np.ndarray | None = None  # (2, d, d): low, high
     fixed_point_ci: np.ndarray | None = None  # (2, d)
     eigenvalues_ci: np.ndarray | None = None  # (2, d), of the sorted |eig|
-    predicted_eigenvalues: np.ndarray | None = None
+    predicted_eigenvalues: np.ndarray | None = None  # the template's (corrected) prediction
+    full_model_eigenvalues: np.ndarray | None = None  # the simulator's perturbation Jacobian
+    full_model_radius_ci: tuple[float, float] | None = None
+    degenerate: str | None = None  # why the map is n/a (a locked or constant coordinate)
+    events: str = ""  # the event source(s) of the strides: kinematic / robot
     verdict: str = "not enough strides"
     ci_level: float = 0.95
     x_n: np.ndarray | None = None
@@ -78,8 +116,23 @@ class ReturnMap:
             "spectral_radius": self.spectral_radius,
             "radius_ci": list(self.radius_ci),
             "predicted_eigenvalues": arr(self.predicted_eigenvalues),
+            "full_model_eigenvalues": arr(self.full_model_eigenvalues),
+            "agrees_template": self.agrees(self.predicted_eigenvalues),
+            "agrees_full_model": self.agrees(self.full_model_eigenvalues),
+            "degenerate": self.degenerate,
+            "events": self.events,
             "verdict": self.verdict,
         }
+
+    def agrees(self, eig: np.ndarray | None) -> bool | None:
+        """Whether a prediction's spectral radius lies in the measured interval (None: no test)."""
+        if eig is None or self.degenerate is not None or not np.isfinite(self.radius_ci[0]):
+            return None
+        e = np.atleast_1d(np.asarray(eig))
+        if not np.isfinite(np.abs(e)).all():
+            return None
+        r = float(np.max(np.abs(e)))
+        return bool(self.radius_ci[0] <= r <= self.radius_ci[1])
 
 
 def consecutive_pairs(
@@ -206,8 +259,9 @@ def _prepare(
         return rm
     # scale each coordinate so the normal equations are well conditioned
     mu, sd = x_n.mean(axis=0), x_n.std(axis=0)
-    if not (sd > 0).all():
-        rm.verdict = "not enough strides"
+    if not (sd > 1e-9 * np.maximum(1.0, np.abs(mu))).all():  # e.g. speed on the vertical body
+        rm.verdict = "n/a"
+        rm.degenerate = "constant"
         return rm
     zn, zn1 = (x_n - mu) / sd, (x_n1 - mu) / sd
     az, bz = fit_affine_map(zn, zn1)
@@ -314,37 +368,42 @@ def _median(table: Any, col: str, default: float) -> float:
 
 
 def template_predictions(table: Any, profile: Any = None) -> dict[str, np.ndarray]:
-    """Eigenvalues the 1-DOF templates predict for each map, at the measured operating point.
+    """Eigenvalues the templates predict for each map, at the measured operating point.
 
-    kappa: the vertical template's kappa-map slope; apex: minus its stance-map slope; w and
-    speed: MBHop's {1 + 2 k_p v2*, 1} (v2* the median TD vertical velocity); pitch and shape: HIR's
-    zeta for k and the measured median stance and flight times.
+    Derivations in docs/fidelity.md. kappa and apex: the slope of the loaded vertical template's
+    stride map (gravity, damper, force-zero liftoff; conjugate to both maps). w: Prop. 6's
+    composed map diag(1, s_v) + p q^T at the median TD velocity; speed: its fore-aft factor
+    1 + 2 k_p v2* (isolated MBHop). pitch and shape: the exact HIR
+    stride map at the gains' finite k_g for the median stance and flight times.
     """
-    from jerboa_lab.model.profile import load_profile
     from jerboa_lab import templates as tp
+    from jerboa_lab.model.profile import load_profile
+    from jerboa_lab.templates.composition import LoadedVertical, hir_contraction, slip_w_jacobian
 
     prof = load_profile(profile)
     v = table[table["valid"]] if len(table) else table
     gains = {g: _median(v, f"gain_{g}", d) for g, d in prof.default_gains().items()}
     out: dict[str, np.ndarray] = {}
+    s_v = np.nan
     try:
-        vt = tp.VerticalTemplate.from_profile(prof, gains)
-        out["kappa"] = np.array([vt.kappa_map_slope()])
-        out["apex"] = np.array([-vt.stance_map_slope()])
+        s_v = LoadedVertical.from_profile(prof, gains).stride_map_slope()
+        out["kappa"] = out["apex"] = np.array([s_v])
     except (tp.TemplateError, ValueError, ArithmeticError):
         out["kappa"] = out["apex"] = np.array([np.nan])
     fa = tp.ForeAftTemplate.from_profile(prof, gains)
-    v2 = _median(v, "zdot_td", np.nan)
-    e1, e2 = fa.eigenvalues_at_fixed_point(v2)
-    out["w"] = np.array([e2, e1])
-    out["speed"] = np.array([e2])
+    xd, zd = _median(v, "xdot_td", np.nan), _median(v, "zdot_td", np.nan)
+    if np.isfinite(zd):
+        out["speed"] = np.array([fa.eigenvalues_at_fixed_point(zd)[1]])
+    if np.isfinite([xd, zd, s_v]).all():
+        out["w"] = slip_w_jacobian(fa, np.array([xd, zd]), s_v).eigenvalues
     ts, tf = _median(v, "stance_s", np.nan), _median(v, "flight_s", np.nan)
-    zp, zs = tp.hir_zeta_unequal(gains["k"], ts, tf)
-    out["pitch"], out["shape"] = np.array([float(zp)]), np.array([float(zs)])
+    if np.isfinite([ts, tf]).all():
+        hir = hir_contraction(gains["k"], gains["k_g"], ts, tf)
+        out["pitch"], out["shape"] = hir["pitch"].eigenvalues, hir["shape"].eigenvalues
     return out
 
 
-_PREDICTION_COLUMNS = ("valid", "zdot_td", "stance_s", "flight_s")
+_PREDICTION_COLUMNS = ("valid", "xdot_td", "zdot_td", "stance_s", "flight_s")
 
 
 def _prediction_input(g: Any) -> Any:
@@ -388,11 +447,14 @@ def template_return_maps(
     maps: Mapping[str, tuple[str, ...]] = TEMPLATE_MAPS,
     executor: Executor | None = None,
     predictions: Mapping[str, Future[dict[str, np.ndarray]]] | None = None,
+    full_model: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, dict[str, ReturnMap]]:
     """Every template's return map per group (``group_by`` column, or one group ``all``).
 
     The templates' predictions come from ``predictions`` (:func:`submit_predictions`), else run
-    on ``executor`` while the bootstraps run here, else in this process.
+    on ``executor`` while the bootstraps run here, else in this process. ``full_model`` maps
+    group -> map name -> the simulator's prediction (a ``FullModelMap`` or its ``to_dict()``:
+    ``eigenvalues``, ``radius_ci``, ``degenerate``), computed by the caller.
     """
     groups = _groups(table, group_by)
     pending = dict(predictions or {})
@@ -411,8 +473,25 @@ def template_return_maps(
     for gname, g in groups:
         fut = pending.get(gname)
         pred = fut.result() if fut is not None else _safe_predictions(g, profile)
+        fm_group = (full_model or {}).get(gname, {})
+        src = sorted(set(g["events"].astype(str))) if "events" in g and len(g) else []
+        bodies = set(g["body"].astype(str)) if "body" in g and len(g) else {gname}
         for name, rm in out[gname].items():
             rm.predicted_eigenvalues = pred.get(name)
+            rm.events = "+".join(src)
+            whys = {degenerate_reason(name, b) for b in bodies}
+            why = whys.pop() if len(whys) == 1 else None  # n/a only when n/a on every body
+            if why is not None:
+                rm.degenerate, rm.verdict = why, "n/a"
+            fm = fm_group.get(name)
+            if fm is not None:
+                d = fm.to_dict() if hasattr(fm, "to_dict") else dict(fm)
+                if not d.get("degenerate") and d.get("eigenvalues") is not None:
+                    e = getattr(fm, "eigenvalues", None)
+                    rm.full_model_eigenvalues = np.asarray(e if e is not None else
+                                                           d["eigenvalues"])  # fmt: skip
+                    ci = d.get("radius_ci")
+                    rm.full_model_radius_ci = tuple(ci) if ci is not None else None
     return out
 
 
@@ -421,30 +500,63 @@ def _fmt_eigs(e: np.ndarray | None) -> str:
         return "-"
     e = np.atleast_1d(e)
     parts = []
-    for v in e:
+    skip = False
+    for i, v in enumerate(e):
+        if skip:
+            skip = False
+            continue
         if np.iscomplexobj(v) and abs(np.imag(v)) > 1e-12:
-            parts.append(f"{np.real(v):.3f}{np.imag(v):+.3f}j")
+            pair = i + 1 < len(e) and np.isclose(e[i + 1], np.conj(v))
+            sign = "±" if pair else ("+" if np.imag(v) > 0 else "-")
+            parts.append(f"{np.real(v):.3f}{sign}{abs(np.imag(v)):.3f}j")
+            skip = bool(pair)
         else:
             parts.append(f"{np.real(v):.3f}")
     return ", ".join(parts)
 
 
+def _agree_text(rm: ReturnMap) -> tuple[str, str]:
+    """(template/full model agreement, the reason when a prediction misses)."""
+    t, f = rm.agrees(rm.predicted_eigenvalues), rm.agrees(rm.full_model_eigenvalues)
+
+    def yn(v: bool | None) -> str:
+        return "-" if v is None else ("yes" if v else "NO")
+
+    why = ASSUMPTIONS.get(rm.name, "") if t is False else ""
+    if f is False:
+        why = (why + "; " if why else "") + "full model: sim differs from the data"
+    return f"{yn(t)}/{yn(f)}", why
+
+
 def format_verdicts(maps: Mapping[str, Mapping[str, ReturnMap]]) -> str:
-    """A plain-text verdict table: one line per group and template."""
-    lines = [
-        f"{'group':<12} {'template':<8} {'pairs':>5}  {'eigenvalues':<22} {'|eig| 95% CI':<16} "
-        f"{'predicted':<16} verdict"
-    ]
+    """A plain-text verdict table: one line per group and template.
+
+    measured: the fitted eigenvalues and the 95 % interval of the spectral radius; template and
+    full model: their predicted eigenvalues; agrees: whether each prediction's spectral radius
+    lies inside the measured interval (template/full model), with the reason when not.
+    """
+    srcs = sorted({rm.events for res in maps.values() for rm in res.values() if rm.events})
+    lines = [f"events: {', '.join(srcs) if srcs else 'unknown'} (what defines touchdown/liftoff)"]
+    lines.append(
+        f"{'group':<12} {'template':<8} {'pairs':>5}  {'measured':<22} {'|eig| 95% CI':<14} "
+        f"{'template':<22} {'full model':<22} {'agrees':<8} {'verdict':<12} why not"
+    )
     for gname, res in maps.items():
         for name, rm in res.items():
+            na = rm.degenerate is not None
             ci = (
                 "-"
-                if not np.isfinite(rm.radius_ci[0])
+                if na or not np.isfinite(rm.radius_ci[0])
                 else f"[{rm.radius_ci[0]:.2f}, {rm.radius_ci[1]:.2f}]"
             )
-            eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
+            if na:
+                eig, tmpl, full, agree, why = f"n/a ({rm.degenerate})", "n/a", "n/a", "-", ""
+            else:
+                eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
+                tmpl, full = _fmt_eigs(rm.predicted_eigenvalues), _fmt_eigs(rm.full_model_eigenvalues)
+                agree, why = _agree_text(rm)
             lines.append(
-                f"{gname:<12} {name:<8} {rm.n_pairs:>5}  {eig:<22} {ci:<16} "
-                f"{_fmt_eigs(rm.predicted_eigenvalues):<16} {rm.verdict}"
+                f"{gname:<12} {name:<8} {rm.n_pairs:>5}  {eig:<22} {ci:<14} "
+                f"{tmpl:<22} {full:<22} {agree:<8} {rm.verdict:<12} {why}".rstrip()
             )
     return "\n".join(lines)

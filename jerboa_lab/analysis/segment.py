@@ -18,6 +18,7 @@ to third order).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,16 +43,21 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SegmentParams:
-    """Geometry, leg model and detection thresholds (SI units)."""
+    """Geometry, leg model and detection thresholds (SI units).
 
-    rho_l: float = 0.105  # leg rest length, m
-    omega: float = 30.0  # leg natural frequency, rad/s
-    damping_ratio: float = 0.12  # beta-bar
-    g: float = 9.81
-    m_body: float = 2.269
-    m_tail: float = 0.150
-    rho_t: float = 0.3
-    com_body: tuple[float, float] = (0.0, 0.0)  # body CoM from the hip, body frame (fwd, up)
+    The robot's constants (the first eight fields) come from its profile, the one home of them:
+    :meth:`from_profile` reads them; any left ``None`` (``SegmentParams()``, or
+    ``SegmentParams(omega=26.0)``) are the default profile's. The rest are the detector's own.
+    """
+
+    rho_l: float = None  # type: ignore[assignment]  # leg rest length, m
+    omega: float = None  # type: ignore[assignment]  # leg natural frequency, rad/s
+    damping_ratio: float = None  # type: ignore[assignment]  # beta-bar
+    g: float = None  # type: ignore[assignment]  # gravity, m/s^2
+    m_body: float = None  # type: ignore[assignment]  # everything but the tail, kg
+    m_tail: float = None  # type: ignore[assignment]  # kg
+    rho_t: float = None  # type: ignore[assignment]  # tail length, m
+    com_body: tuple[float, float] = None  # type: ignore[assignment]  # body CoM from the hip (fwd, up)
     on_m: float = 0.0015  # contact when h < -on_m
     off_m: float = 0.003  # flight again when h > +off_m
     min_stance_s: float = 0.02
@@ -64,22 +70,46 @@ class SegmentParams:
     x_locked_ptp_m: float = 0.005  # x spanning less than this over the log: x is locked
     leg_geometry: str = "angle"  # leg length from z / cos(beta) ("angle") or |hip - pinned toe|
 
+    def __post_init__(self) -> None:
+        missing = [f for f in _PROFILE_FIELDS if getattr(self, f) is None]
+        if missing:
+            have = _default_constants()
+            for f in missing:
+                object.__setattr__(self, f, have[f])
+
     @classmethod
     def from_profile(cls, profile: object, **overrides: object) -> SegmentParams:
-        r = profile.robot  # type: ignore[attr-defined]
-        leg = profile.leg  # type: ignore[attr-defined]
-        kw: dict[str, object] = dict(
-            rho_l=r.leg_length_m,
-            omega=leg.omega_radps,
-            damping_ratio=leg.damping_ratio,
-            g=r.gravity_mps2,
-            m_body=r.body_mass_kg,
-            m_tail=r.tail_mass_kg,
-            rho_t=r.tail_length_m,
-            com_body=tuple(r.com_offset_m),
-        )
+        """The profile's robot constants, then ``overrides`` by field name."""
+        kw: dict[str, object] = dict(_profile_constants(profile))
         kw.update(overrides)
         return cls(**kw)  # type: ignore[arg-type]
+
+
+_PROFILE_FIELDS = ("rho_l", "omega", "damping_ratio", "g", "m_body", "m_tail", "rho_t", "com_body")
+
+
+@functools.lru_cache(maxsize=1)
+def _default_constants() -> dict[str, object]:
+    """The default profile's constants, read once (SegmentParams() is made per call)."""
+    from jerboa_lab.model.profile import load_profile
+
+    return _profile_constants(load_profile())
+
+
+def _profile_constants(profile: object) -> dict[str, object]:
+    """SegmentParams' profile fields, from a loaded profile (its robot and leg tables)."""
+    r = profile.robot  # type: ignore[attr-defined]
+    leg = profile.leg  # type: ignore[attr-defined]
+    return dict(
+        rho_l=r.leg_length_m,
+        omega=leg.omega_radps,
+        damping_ratio=leg.damping_ratio,
+        g=r.gravity_mps2,
+        m_body=r.body_mass_kg,
+        m_tail=r.tail_mass_kg,
+        rho_t=r.tail_length_m,
+        com_body=tuple(r.com_offset_m),
+    )
 
 
 # ------------------------------------------------------------------------------------ raw contact
@@ -112,14 +142,15 @@ def _runs(state: np.ndarray, value: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def find_contacts(
-    h: np.ndarray, dt: float, params: SegmentParams = SegmentParams()
+    h: np.ndarray, dt: float, params: SegmentParams | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Raw contact runs ``(starts, ends)`` from toe height, with hysteresis and minimum durations.
 
     Flights shorter than ``min_flight_s`` are chatter and merge the contacts around them; contacts
     shorter than ``min_stance_s`` are dropped. A contact at the very start of the log (not preceded
-    by a flight) has no touchdown and is dropped.
+    by a flight) has no touchdown and is dropped. ``params`` None: the default profile's.
     """
+    params = params if params is not None else SegmentParams()
     state = contact_hysteresis(h, params.on_m, params.off_m)
     n = h.size
     fin = np.flatnonzero(np.isfinite(h))
@@ -149,7 +180,7 @@ def find_contacts(
 
 
 def find_touchdowns(
-    h: np.ndarray, dt: float, params: SegmentParams = SegmentParams()
+    h: np.ndarray, dt: float, params: SegmentParams | None = None
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Sample indices of raw touchdowns (first contact sample), scipy.signal style.
 
@@ -546,7 +577,7 @@ def segment(
     *,
     theta_s_dot: np.ndarray | None = None,
     x_locked: bool | None = None,
-    params: SegmentParams = SegmentParams(),
+    params: SegmentParams | None = None,
     events: str = "kinematic",
 ) -> Events:
     """Find every TD and LO of a log to sub-sample precision.
@@ -556,6 +587,7 @@ def segment(
     way the robot's own event times are kept in ``robot_td_t``/``robot_lo_t`` for comparison.
     ``x_locked`` (default: detected from the span of x) fits the hip's x itself, not the CoM's.
     """
+    params = params if params is not None else SegmentParams()
     n = t.size
     dt = float(t[1] - t[0]) if n > 1 else 0.002
     phi1 = np.nan_to_num(phi1) if np.isnan(phi1).all() else phi1
@@ -585,7 +617,10 @@ def segment(
         if mode is None or not (mode >= 0).any():
             from jerboa_lab.errors import ConfigError
 
-            raise ConfigError("--events robot needs the robot's ControllerState mode in the log")
+            raise ConfigError(
+                "robot events need the robot's ControllerState mode, which this log lacks; "
+                "segment it with the kinematic events instead"
+            )
         # fit windows still end before the kinematic contact (the robot may detect TD late)
         k_contact = cs
         starts, stops = _flight_windows(rs, re_, h, n, dt, params)

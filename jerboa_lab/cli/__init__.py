@@ -5,6 +5,10 @@ Each subcommand is its own module in this package exposing ``HELP`` (one line), 
 ``run(args) -> int``. Modules are imported only when their subcommand runs, so ``--help`` stays
 instant. Library code raises :class:`~jerboa_lab.errors.JerboaError`; this is the one place that
 turns errors into a one-line message and a non-zero exit (a traceback only with ``--debug``).
+
+Exit codes (docs/cli.md): 0 done; 1 error (nothing usable written, including a bad command
+line); 2 partial (some inputs failed or gave nothing; each is named, the output is built from
+the rest); 3 internal error (a bug: rerun with --debug and report it); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -19,11 +23,23 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "simulated robot on a virtual CAN bus + live dashboard (no hardware)"),
     "dashboard": ("dashboard", "live dashboard against a real bus, or --replay a recording"),
     "sim": ("sim", "run the simulated Jerboa: on a CAN bus in real time, or to a file"),
+    "envelope": (
+        "envelope",
+        "stability envelope: hop the simulated robot from rest over a grid of gains -> figure, table",
+    ),
+    "fidelity": (
+        "fidelity",
+        "templates vs full model vs the simulated robot: one proposition table (markdown/csv)",
+    ),
     "record": ("record", "record every frame of a live CAN bus to MCAP, losslessly"),
     "info": ("info", "summarise a log: duration, channels, per-ID counts, rates, drops"),
     "convert": (
         "convert",
         "convert logs: CAN logs -> MCAP, MCAP -> candump/asc/blf, telemetry -> csv/parquet/mat",
+    ),
+    "recover": (
+        "recover",
+        "rewrite a damaged or killed MCAP as a complete file, keeping everything intact",
     ),
     "strides": ("strides", "batch stride analysis of many logs -> stride table (csv/parquet)"),
     "report": ("report", "composition figure, return maps and stride summary -> html/pdf/png"),
@@ -105,10 +121,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     _terminate_like_ctrl_c()
     try:
         parser = build_parser(cmd)
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as e:  # argparse: --help/--version exit 0; a bad command line is 1
+            if e.code in (0, None):
+                raise
+            return 1
         if cmd is None or not hasattr(args, "_run"):
             parser.print_help()
-            return 0 if not argv else 2
+            return 0 if not argv else 1
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("jerboa-lab: interrupted", file=sys.stderr)

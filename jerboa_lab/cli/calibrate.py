@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import re
 import shutil
 import sys
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jerboa_lab.analysis.calibration import (
+    BOOM_KEYS,
+    MIN_DURATION_S,
+    calibration_values,
+    check_still,
+    edit_toml,
+    encoder_means,
+    zero_offsets,
+)
 from jerboa_lab.errors import ConfigError, InputFormatError
 
 HELP = "zero offsets from a stationary pose -> calibration file"
@@ -28,7 +34,9 @@ Known angles are 0 unless given with --angle (radians, in Jerboa Lab's sign conv
 counter-clockwise positive seen from the robot's right side).
 
 The pose must be still: any encoder moving more than --max-motion (peak to peak) over the window
-is refused, as is an encoder with too few frames. The frames come from a live bus (--can) or from
+is refused, as is a file window shorter than 0.5 s or an encoder with too few frames; the message names
+the encoder and the figure that failed, and nothing is written. The math is
+jerboa_lab.analysis.calibration. The frames come from a live bus (--can) or from
 a file recorded in the fixture (--from, optionally --start/--stop in seconds from its start).
 The DBC is copied next to the output so the new profile loads on its own; use it with
 --profile calib.toml.
@@ -38,10 +46,8 @@ examples:
   jerboa-lab calibrate --can socketcand:127.0.0.1:29536 --seconds 3 -o sim.toml \\
       --angle tail_a=-0.5 --angle tail_b=-0.5
   jerboa-lab calibrate --from fixture.mcap --start 1 --stop 4 -o lab-jerboa.toml
+  jerboa-lab sim --still --duration 3 -o still.mcap && jerboa-lab calibrate --from still.mcap -o sim.toml
 """
-
-BOOM_KEYS = {"yaw": "yaw_zero_rad", "elevation": "elevation_zero_rad", "pitch": "pitch_zero_rad"}
-MIN_FRAMES = 20
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -72,15 +78,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="RAD",
         help="largest peak-to-peak encoder motion accepted as still (default 0.005 rad)",
     )
-    p.add_argument("-f", "--force", action="store_true", help="overwrite the output if it exists")
-
-
-@dataclass
-class Encoder:
-    name: str  # motor name or boom axis
-    mean: float  # rad, raw encoder
-    ptp: float  # rad, peak to peak
-    frames: int
+    p.add_argument(
+        "-f", "--force", action="store_true",
+        help="replace the output (and a differing DBC beside it) if it exists",
+    )  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
 
 
 def parse_angles(items: list[str], known: set[str]) -> dict[str, float]:
@@ -102,76 +104,6 @@ def parse_angles(items: list[str], known: set[str]) -> dict[str, float]:
     return out
 
 
-def encoder_means(frames: Any, profile: Any) -> dict[str, Encoder]:
-    """Raw (uncalibrated) mean angle of every encoder in the frames, unwrapped before averaging."""
-    from jerboa_lab.model.convert import unwrap_counts
-    from jerboa_lab.model.profile import MOTORS, motor_message
-
-    codec = profile.codec
-    split = codec.split(frames)
-    want: dict[str, tuple[str, str]] = {
-        m: (motor_message("MotorStatus", m), "position") for m in MOTORS
-    }
-    want.update({axis: ("Boom", axis) for axis in BOOM_KEYS})
-    out: dict[str, Encoder] = {}
-    for name, (msg, sig) in want.items():
-        tf, data = split.by_name.get(msg, (np.empty(0), np.empty((0, 8), np.uint8)))
-        if len(tf) < MIN_FRAMES:
-            raise InputFormatError(
-                f"only {len(tf)} {msg} frames in the window (need {MIN_FRAMES}): is the robot "
-                "powered and on this bus?"
-            )
-        lay = codec.messages[msg].signals[sig]
-        raw = codec.decode_raw(msg, data[np.argsort(tf, kind="stable")])[sig]
-        counts = unwrap_counts(raw, 1 << lay.length)
-        rad = counts * lay.scale + lay.offset
-        out[name] = Encoder(name, float(rad.mean()), float(np.ptp(rad)), len(rad))
-    return out
-
-
-def zero_offsets(
-    enc: Mapping[str, Encoder], profile: Any, angles: Mapping[str, float]
-) -> dict[str, float]:
-    """New zero offsets: motors zero = enc - direction * known; boom zero = enc - known."""
-    out: dict[str, float] = {}
-    for name, e in enc.items():
-        known = angles.get(name, 0.0)
-        if name in BOOM_KEYS:
-            out[name] = e.mean - known
-        else:
-            out[name] = e.mean - profile.motors[name].direction * known
-    return out
-
-
-def edit_toml(text: str, values: Mapping[tuple[str, str], str]) -> str:
-    """Set ``key = value`` in ``[section]`` of TOML text, keeping comments and layout."""
-    lines = text.splitlines()
-    todo = dict(values)
-    section = ""
-    header_line: dict[str, int] = {}
-    for i, line in enumerate(lines):
-        m = re.match(r"^\s*\[([^\[\]]+)\]\s*(#.*)?$", line)
-        if m:
-            section = m.group(1).strip()
-            header_line[section] = i
-            continue
-        m = re.match(r"^(\s*)([A-Za-z0-9_]+)(\s*=\s*)([^#]*?)(\s*#.*)?$", line)
-        if m and (section, m.group(2)) in todo:
-            new = todo.pop((section, m.group(2)))
-            comment = m.group(5) or ""
-            lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{new}{comment}"
-    for (sec, key), val in todo.items():  # keys not present: add under their section
-        if sec in header_line:
-            lines.insert(header_line[sec] + 1, f"{key} = {val}")
-            header_line = {
-                s: (j + 1 if j > header_line[sec] else j) for s, j in header_line.items()
-            }
-        else:
-            lines += ["", f"[{sec}]", f"{key} = {val}"]
-            header_line[sec] = len(lines) - 2
-    return "\n".join(lines) + "\n"
-
-
 def _frames_live(args: argparse.Namespace, profile: Any) -> Any:
     from tqdm import tqdm
 
@@ -190,6 +122,7 @@ def _frames_live(args: argparse.Namespace, profile: Any) -> Any:
             unit="s",
             desc="averaging",
             file=sys.stderr,
+            disable=args.no_progress,
             bar_format="{desc}: {n:.1f}/{total:.1f} s {bar}",
         ) as bar,
     ):
@@ -207,7 +140,7 @@ def _frames_live(args: argparse.Namespace, profile: Any) -> Any:
 def _frames_file(args: argparse.Namespace, profile: Any) -> Any:
     from jerboa_lab.ingest import read_frames
 
-    frames, _ = read_frames(args.from_file, profile=profile, progress=True)
+    frames, _ = read_frames(args.from_file, profile=profile, progress=not args.no_progress)
     frames = frames.sorted_by_time()
     if not len(frames):
         raise InputFormatError(f"{args.from_file}: no CAN frames")
@@ -220,31 +153,21 @@ def _frames_file(args: argparse.Namespace, profile: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    from jerboa_lab.cli._common import refuse_existing
     from jerboa_lab.model.profile import MOTORS, load_profile
 
     out = Path(args.output)
     if out.suffix.lower() != ".toml":
         raise ConfigError(f"{out}: calibration files are TOML; name it *.toml")
-    if out.exists() and not args.force:
-        raise ConfigError(f"{out} exists; pass --force to overwrite it")
+    refuse_existing(out, args.force)
     profile = load_profile(args.profile)
     angles = parse_angles(args.angle, set(MOTORS) | set(BOOM_KEYS))
     frames = _frames_live(args, profile) if args.can else _frames_file(args, profile)
     enc = encoder_means(frames, profile)
-    moving = [e for e in enc.values() if e.ptp > args.max_motion]
-    if moving:
-        desc = ", ".join(f"{e.name} moved {e.ptp:.4f} rad" for e in moving)
-        raise InputFormatError(
-            f"the robot is not still: {desc} (limit --max-motion {args.max_motion} rad); "
-            "fix it in the fixture and try again"
-        )
+    # a file's window is checked for length; live, the window is --seconds of the bus
+    check_still(enc, args.max_motion, 0.0 if args.can else MIN_DURATION_S)
     zeros = zero_offsets(enc, profile, angles)
-    values: dict[tuple[str, str], str] = {}
-    for name, z in zeros.items():
-        if name in BOOM_KEYS:
-            values[("boom", BOOM_KEYS[name])] = f"{z:.6f}"
-        else:
-            values[(f"motors.{name}", "zero_rad")] = f"{z:.6f}"
+    values = calibration_values(zeros)
     # the DBC travels with the calibration so the new profile loads on its own
     dbc_dst = out.parent / profile.dbc_path.name
     if dbc_dst.resolve() != profile.dbc_path.resolve():
@@ -253,7 +176,9 @@ def run(args: argparse.Namespace) -> int:
             and dbc_dst.read_bytes() != profile.dbc_path.read_bytes()
             and not args.force
         ):
-            raise ConfigError(f"{dbc_dst} exists and differs from the profile's DBC; pass --force")
+            raise ConfigError(
+                f"{dbc_dst} exists and differs from the profile's DBC; pass --force to replace it"
+            )
         out.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(profile.dbc_path, dbc_dst)
     values[("profile", "dbc")] = f'"{dbc_dst.name}"'
@@ -264,8 +189,14 @@ def run(args: argparse.Namespace) -> int:
         f"# (known fixture angles: {angles or 'all 0'}; based on profile {profile.name})\n"
     )
     text = header + edit_toml(profile.calibration_text(), values)
-    out.write_text(text, encoding="utf-8")
-    load_profile(out)  # the written file must load
+    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    tmp.write_text(text, encoding="utf-8")
+    try:
+        load_profile(tmp)  # the written file must load before it replaces anything
+    except Exception:
+        tmp.unlink()
+        raise
+    tmp.replace(out)
     print(
         f"{'encoder':<10} {'frames':>7} {'mean rad':>10} {'p-p rad':>9} {'old zero':>9} {'new zero':>9}"
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ examples:
   jerboa-lab convert run.mcap -o run.log                    # for can-utils (canplayer -I run.log)
   jerboa-lab convert run.mcap -o run.parquet                # telemetry for pandas/duckdb
   jerboa-lab convert run.mcap -o run.mat                    # telemetry for MATLAB
+  jerboa-lab convert run.mcap --ros2 -o bag.mcap            # a ROS 2 bag (rosbags, ros2 bag)
   jerboa-lab convert bag.mcap --mapping map.toml -o bag.csv # an MCAP of decoded signals
 """
 
@@ -54,7 +56,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--channel", help="CAN channel written to candump/ASC/BLF outputs (default can0 / 1)"
     )
-    p.add_argument("-f", "--force", action="store_true", help="overwrite OUT if it exists")
+    p.add_argument("-f", "--force", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a CAN log with any damaged or cut line (default: skip those lines, note them)",
+    )
+    p.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="with .mcap OUT: add the Foxglove-native channels (calibrated telemetry, template "
+        "coordinates, strides, log, 3D robot; docs/foxglove.md)",
+    )
+    p.add_argument(
+        "--foxglove-rate",
+        type=float,
+        metavar="HZ",
+        help="rate of the Foxglove telemetry and template channels (default: every row, 500 Hz)",
+    )
+    p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="with .mcap OUT: write a ROS 2 bag instead (can_msgs/msg/Frame for every frame, "
+        "sensor_msgs/JointState and geometry_msgs/PoseStamped telemetry; docs/ros2.md)",
+    )
 
 
 def _out_kind(out: Path) -> str:
@@ -77,22 +103,45 @@ def _out_kind(out: Path) -> str:
 def run(args: argparse.Namespace) -> int:
     src, out = Path(args.input), Path(args.output)
     kind = _out_kind(out)
-    if out.exists() and not args.force:
-        raise ConfigError(f"{out} exists; pass --force to overwrite it")
+    from jerboa_lab.cli._common import refuse_existing
+
+    refuse_existing(out, args.force)
+    progress = not args.no_progress
     if out.resolve() == src.resolve():
         raise ConfigError("input and output are the same file")
+    if args.foxglove and kind != "mcap":
+        raise ConfigError("--foxglove writes Foxglove channels into an .mcap OUT")
+    if args.foxglove_rate is not None and not args.foxglove_rate > 0:
+        raise ConfigError("--foxglove-rate must be positive")
+    if args.ros2 and (kind != "mcap" or args.foxglove):
+        raise ConfigError("--ros2 writes a ROS 2 bag into an .mcap OUT (not with --foxglove)")
     if kind == "table":
+        from jerboa_lab.cli._common import Stages
         from jerboa_lab.ingest import load
 
-        tel = load(
-            src, profile=args.profile, rate_hz=args.rate_hz, mapping=args.mapping, progress=True
-        )
-        write_table(tel, out)
+        with Stages(["reading and converting", "writing"], "convert", progress) as st:
+            with st.step("reading and converting"):
+                tel = load(
+                    src,
+                    profile=args.profile,
+                    rate_hz=args.rate_hz,
+                    mapping=args.mapping,
+                    progress=progress,
+                    strict=args.strict,
+                )
+            with st.step("writing"):
+                write_table(tel, out, progress=progress)
         print(f"{out}: {len(tel)} rows x {len(tel.columns)} columns ({tel.duration_s:.1f} s)")
+        if tel.meta.extra.get("truncated"):
+            print(f"note: {src} is truncated: its end is missing")
+        for p in tel.meta.extra.get("problems", ()) or ():
+            print(f"note: {p}")
         return 0
     from jerboa_lab.ingest import read_frames
 
-    frames, info = read_frames(src, profile=args.profile, progress=True, mapping=args.mapping)
+    frames, info = read_frames(
+        src, profile=args.profile, progress=progress, mapping=args.mapping, strict=args.strict
+    )
     if not len(frames):
         raise ConfigError(f"{src} holds no CAN frames; convert it to .csv/.parquet/.mat instead")
     frames = frames.sorted_by_time()
@@ -102,17 +151,34 @@ def run(args: argparse.Namespace) -> int:
         ch: Any = args.channel
         if ch is not None and str(ch).isdigit():
             ch = int(ch) - 1 if out.suffix.lower() in (".asc", ".blf") else int(ch)
-        n = write_log(out, frames, channel=ch, progress=len(frames) > 200_000)
+        n = write_log(out, frames, channel=ch, progress=progress and len(frames) > 200_000)
+    elif args.ros2:
+        n = write_ros2_bag(out, frames, args.profile, info, src, args.rate_hz, progress)
     else:
-        n = write_mcap(out, frames, args.profile, info, src)
+        fox = None
+        if args.foxglove:
+            fox = {"telemetry_rate_hz": args.rate_hz, "rate_hz": args.foxglove_rate}
+        n = write_mcap(out, frames, args.profile, info, src, progress=progress, foxglove=fox)
     print(f"{out}: {n} frames")
     for p in info.problems:
         print(f"note: {p}")
     return 0
 
 
-def write_mcap(out: Path, frames: Any, profile: Any, info: Any, src: Path) -> int:
-    """Frames into our MCAP layout, in 1 s of frames per write, with a progress bar."""
+def write_mcap(
+    out: Path,
+    frames: Any,
+    profile: Any,
+    info: Any,
+    src: Path,
+    progress: bool = True,
+    foxglove: dict[str, Any] | None = None,
+) -> int:
+    """Frames into our MCAP layout, in 1 s of frames per write, with a progress bar.
+
+    ``foxglove``: also the Foxglove-native channels (jerboa_lab.exports.foxglove), options
+    ``telemetry_rate_hz`` and ``rate_hz``; each second's messages follow its frames.
+    """
     import numpy as np
     from tqdm import tqdm
 
@@ -123,6 +189,12 @@ def write_mcap(out: Path, frames: Any, profile: Any, info: Any, src: Path) -> in
     md = {k: str(v) for k, v in info.metadata.items()}
     md.update({"converted_from": str(src), "source_format": info.format})
     w = RecordingWriter(out, prof, metadata=md)
+    fx = sink = None
+    if foxglove is not None:
+        from jerboa_lab.exports.foxglove import export_frames, writer_sink
+
+        fx = export_frames(frames, prof, info=info, source=str(src), **foxglove)
+        sink = writer_sink(w)
     cuts = np.searchsorted(frames.t, np.arange(frames.t[0], frames.t[-1] + 1.0, 1.0)[1:])
     bounds = [0, *cuts.tolist(), len(frames)]
     try:
@@ -132,18 +204,39 @@ def write_mcap(out: Path, frames: Any, profile: Any, info: Any, src: Path) -> in
             unit="frame",
             unit_scale=True,
             desc=f"writing {out.name}",
-            disable=len(frames) < 200_000,
+            disable=not progress or len(frames) < 200_000,
+            file=sys.stderr,
         ) as bar:
             for a, b in zip(bounds[:-1], bounds[1:], strict=True):
                 if b > a:
                     w.write_frames(frames.take(slice(a, b)))
+                    if fx is not None:
+                        fx.write_until(sink, float(frames.t[b - 1]))
                     bar.update(b - a)
+            if fx is not None:
+                fx.write_until(sink)
     finally:
         w.close()
     return len(frames)
 
 
-def write_table(tel: Any, out: Path) -> None:
+def write_ros2_bag(
+    out: Path, frames: Any, profile: Any, info: Any, src: Path, rate_hz: Any, progress: bool
+) -> int:
+    """Every frame plus the calibrated telemetry as a ROS 2 bag (jerboa_lab.exports.ros2)."""
+    from jerboa_lab.exports.ros2 import write_ros2
+    from jerboa_lab.model.convert import frames_to_telemetry
+    from jerboa_lab.model.profile import load_profile
+
+    prof = load_profile(profile) if profile is not None else (info.profile or load_profile())
+    split = prof.codec.split(frames)
+    tel = frames_to_telemetry(split, prof, source=str(src), rate_hz=rate_hz)
+    md = {k: str(v) for k, v in info.metadata.items()}
+    md.update({"converted_from": str(src), "source_format": info.format, "profile": prof.name})
+    return write_ros2(out, frames, tel if len(tel) else None, metadata=md, progress=progress).frames
+
+
+def write_table(tel: Any, out: Path, progress: bool = True) -> None:
     """Telemetry to CSV, Parquet or MATLAB .mat (metadata as JSON alongside the columns)."""
     sfx = out.suffix.lower()
     meta_json = json.dumps(tel.meta.to_dict(), default=str)
@@ -160,7 +253,8 @@ def write_table(tel: Any, out: Path) -> None:
                 unit="row",
                 unit_scale=True,
                 desc=f"writing {out.name}",
-                disable=len(df) < 2 * step,
+                disable=not progress or len(df) < 2 * step,
+                file=sys.stderr,
             ) as bar,
         ):
             for i in range(0, max(len(df), 1), step):
@@ -168,11 +262,12 @@ def write_table(tel: Any, out: Path) -> None:
                 bar.update(min(step, len(df) - i))
         out.with_name(out.name + ".meta.json").write_text(meta_json)
     elif sfx == ".parquet":
-        import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pa.table(dict(tel.columns))
-        table = table.replace_schema_metadata({"jerboa_lab.meta": meta_json})
+        from jerboa_lab.model.arrow import telemetry_arrow
+
+        # NULL where a value is unknown, units in the field metadata (docs/telemetry.md)
+        table = telemetry_arrow(tel, {"jerboa_lab.meta": meta_json})
         pq.write_table(table, out, compression="zstd")
     elif sfx == ".mat":
         from scipy.io import savemat

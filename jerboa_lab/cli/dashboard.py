@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from jerboa_lab.cli._common import add_force, refuse_existing
 from jerboa_lab.cli.demo import add_server_arguments
 
 HELP = "live dashboard against a real bus, or --replay a recording"
@@ -38,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--compare", nargs="+", metavar="FILE.mcap", default=[], help="recordings to compare"
     )
     p.add_argument("--record", metavar="FILE.mcap", help="record the live bus (with --can)")
+    add_force(p, "the --record file")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed (default 1)")
     p.add_argument("--bitrate", type=int, help="bitrate in bit/s for interfaces that set it")
     p.add_argument("--profile", help="robot profile name or TOML path (default: jerboa-boom-v1)")
@@ -45,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tail-mass", type=float, metavar="KG", help="tail mass in kg (recorded)")
     p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
     add_server_arguments(p)
+    from jerboa_lab.cli._foxglove import add_foxglove_arguments
+
+    add_foxglove_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("give --can SPEC, --replay FILE.mcap or --compare FILE.mcap ...")
     if args.record and not args.can:
         raise ConfigError("--record needs --can (a replay is already recorded)")
+    if args.record:
+        refuse_existing(args.record, args.force)  # a recording is irreplaceable (docs/cli.md)
+    if getattr(args, "foxglove", False) and not (args.can or args.replay):
+        raise ConfigError("--foxglove serves a live bus or a replay: give --can or --replay")
     profile = load_profile(args.profile)
     feed = None
     bus = None
@@ -85,7 +94,12 @@ def run(args: argparse.Namespace) -> int:
         from jerboa_lab.webui.replay import ReplayFeed
 
         feed = ReplayFeed(Telemetry.empty(), label="compare")
+    from jerboa_lab.cli._foxglove import start_foxglove, stop_foxglove
+    from jerboa_lab.cli.demo import RecorderWatch
+
     session = None
+    fox: tuple = (None, None, [])  # Foxglove live feed, server, announce lines (--foxglove)
+    watch = RecorderWatch(bus)
     try:
         session = DashboardSession(
             profile,
@@ -96,11 +110,13 @@ def run(args: argparse.Namespace) -> int:
             token=args.token,
             compare_paths=args.compare,
         ).start()
-        session.announce(sys.stdout, extra)
-        session.wait(args.duration)
+        fox = start_foxglove(args, profile, feed)
+        session.announce(sys.stdout, [*extra, *fox[2]])
+        session.wait(args.duration, alive=watch.check)
     finally:
         if session is not None:
             session.stop()
+        stop_foxglove(fox[0], fox[1])  # before the bus: its last rows go into the recording
         if bus is not None:
             bus.stop()
-    return 0
+    return watch.exit_code()

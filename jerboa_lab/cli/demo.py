@@ -9,6 +9,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from jerboa_lab.cli._common import add_force, refuse_existing
+
 HELP = "simulated robot on a virtual CAN bus + live dashboard (no hardware)"
 DESCRIPTION = """\
 Start everything in one process, no hardware needed: the simulated Jerboa (point-mass body by
@@ -20,7 +22,8 @@ machine. Changing gains, arming and trial markers are locked until you paste the
 printed here (or the one you set with --token). The red E-STOP works without it.
 A software e-stop does not replace the robot's hardware kill switch.
 
-The server listens on 127.0.0.1 only, unless you pass --host.
+The server listens on 127.0.0.1 only, unless you pass --host. If the recording cannot be
+written (disk full), the demo says so at once, the page shows it, and the demo exits 1.
 
 examples:
   jerboa-lab demo                              # http://127.0.0.1:8080
@@ -55,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="where to record the session (default: a new file in the temp directory)",
     )
     p.add_argument("--no-record", action="store_true", help="do not record the session")
+    add_force(p, "the --record file")
     p.add_argument(
         "--no-arm", action="store_true", help="leave the simulated robot disarmed at start"
     )
@@ -66,6 +70,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="at exit, write the robot's sent and the ingest's received/recorded frame counts "
         "as JSON (for soak tests)",
     )
+    from jerboa_lab.cli._foxglove import add_foxglove_arguments
+
+    add_foxglove_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,9 +101,13 @@ def run(args: argparse.Namespace) -> int:
             if args.record
             else Path(tempfile.gettempdir(), f"jerboa-demo-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
         )
+        refuse_existing(record, args.force)  # a recording is irreplaceable (docs/cli.md)
+    from jerboa_lab.cli._foxglove import start_foxglove, stop_foxglove
+
     session = None
     src = None
     robot = None
+    fox: tuple = (None, None, [])  # Foxglove live feed, server, announce lines (--foxglove)
     sent: dict[int, int] = {}  # arbitration ID -> frames the robot sent (with --stats-json)
     try:
         src = LiveBusSource(
@@ -114,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
             token=args.token,
             label="Jerboa Lab demo",
         ).start()
+        fox = start_foxglove(args, profile, src)
         # The robot starts armed in flight (a disarmed robot just falls over), and the app arms
         # it at once, which starts the lab heartbeat it needs to stay armed.
         robot = SimulatedRobot(profile, body, channel, seed=args.seed, armed=not args.no_arm)
@@ -126,9 +138,11 @@ def run(args: argparse.Namespace) -> int:
             f"  simulated robot:       {body.label} body on {channel}"
             + ("" if args.no_arm else " (armed by the demo)"),
             f"  recording:             {record}" if record else "  recording:             off",
+            *fox[2],
         ]
         session.announce(sys.stdout, extra)
-        session.wait(args.duration, alive=lambda: robot.running)
+        watch = RecorderWatch(src)
+        session.wait(args.duration, alive=lambda: watch.check() and robot.running)
         if not robot.running:
             print("jerboa-lab: the simulated robot stopped", file=sys.stderr)
     finally:
@@ -136,13 +150,40 @@ def run(args: argparse.Namespace) -> int:
             session.stop()
         if args.stats_json and robot is not None and src is not None:
             _stop_robot_first(robot, src, sent)
+        stop_foxglove(fox[0], fox[1])  # before the source: its last rows go into the recording
         if src is not None:
             src.stop()
         if args.stats_json and src is not None:
             _write_stats(Path(args.stats_json), sent, robot, src)
         if robot is not None:
             robot.stop()
-    return 0
+    return RecorderWatch(src).exit_code()
+
+
+class RecorderWatch:
+    """Says once, on stderr, that a live source's recording stopped; the exit code at the end.
+
+    The session goes on after a failed recording (the dashboard shows a banner on every page,
+    the robot may still need an E-stop), but the command must not exit 0: data was lost.
+    """
+
+    def __init__(self, src: object) -> None:
+        self.src = src
+        self.told = False
+
+    def check(self) -> bool:
+        err = getattr(self.src, "recorder_error", None)
+        if err and not self.told:
+            self.told = True
+            print(f"jerboa-lab: error: {err}; the session goes on unrecorded", file=sys.stderr)
+        return True
+
+    def exit_code(self) -> int:
+        err = getattr(self.src, "recorder_error", None)
+        if err:
+            print(f"jerboa-lab: error: {err}", file=sys.stderr)
+            return 1
+        return 0
 
 
 def _count_ids(counts: dict[int, int], fb: object) -> None:

@@ -10,7 +10,7 @@ Analyse a log and write a Rerun recording: the telemetry time series on a 'time'
 'stride' timeline, a text event at every touchdown and liftoff, the stride table (kappa, w, beta,
 apex, ...) one value per stride, the template coordinates (vertical x = (chi, chidot/omega) and its
 phase, the attitude a = M2 (phi1, phi2)) and the planar robot (body, leg, tail) drawn from the
-telemetry, so the log can be scrubbed stride by stride.
+telemetry, so the log can be scrubbed stride by stride. An existing OUT.rrd is replaced only with --force.
 
 examples:
   jerboa-lab export run.mcap --rrd run.rrd
@@ -27,20 +27,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--events", choices=("kinematic", "robot"), default="kinematic")
     p.add_argument("--profile", metavar="PROFILE", help="robot profile name or TOML")
+    p.add_argument("-f", "--force", action="store_true", help="replace OUT.rrd if it exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
 
 
 def run(args: argparse.Namespace) -> int:
     import jerboa_lab
     from jerboa_lab.analysis.rerun_export import export_rrd
     from jerboa_lab.analysis.strides import analyze
+    from jerboa_lab.cli._common import Stages, refuse_existing
     from jerboa_lab.errors import ConfigError
 
     if not args.rrd.lower().endswith(".rrd"):
         raise ConfigError(f"{args.rrd}: the Rerun recording must end in .rrd")
     if args.draw_hz < 0:
         raise ConfigError("--draw-hz must be >= 0")
-    tel = jerboa_lab.load(args.log, profile=args.profile)
-    a = analyze(tel, args.profile, events=args.events, file=str(args.log))
-    out = export_rrd(a, args.rrd, draw_hz=args.draw_hz)
+    refuse_existing(args.rrd, args.force)
+    progress = not args.no_progress
+    with Stages(["reading", "strides", "writing"], "export", progress) as st:
+        with st.step("reading"):
+            tel = jerboa_lab.load(args.log, profile=args.profile, progress=progress)
+        with st.step("strides"):
+            a = analyze(tel, args.profile, events=args.events, file=str(args.log))
+        with st.step("writing"):
+            out = export_rrd(a, args.rrd, draw_hz=args.draw_hz)
     print(f"{args.log}: {len(a.table)} strides, {tel.duration_s:.1f} s -> {out}")
     return 0

@@ -15,6 +15,10 @@ makes a1 stillest is reported, with how still it got (0 = perfectly, 1 = as much
   jerboa-lab inertia hang.mcap
   jerboa-lab inertia hang.log --start 2 --stop 12      # only this window (s from log start)
 
+The estimate is refused (exit 1, nothing printed on stdout) when it cannot hold: fewer than
+2 s of valid samples, a tail swing under 0.05 rad rms, or a1 stillness over 0.3; the message
+names the figure that failed.
+
 Put the result in your calibration TOML as robot.inertia_ratio.
 """
 
@@ -24,30 +28,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", type=float, default=0.0, help="window start, s from log start")
     p.add_argument("--stop", type=float, default=float("inf"), help="window end, s")
     p.add_argument("--profile", default=None, help="profile TOML path or built-in name")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
 
 
 def run(args: argparse.Namespace) -> int:
-    import math
-
     import jerboa_lab
-    from jerboa_lab.analysis.inertia import inertia_ratio_from_telemetry
-    from jerboa_lab.errors import InputFormatError
+    from jerboa_lab.analysis.inertia import check_hanging_test, inertia_ratio_from_telemetry
+    from jerboa_lab.cli._common import Stages
+    from jerboa_lab.errors import PreconditionError
     from jerboa_lab.model.profile import load_profile
 
-    tel = jerboa_lab.load(args.log, profile=args.profile)
-    ratio, props = inertia_ratio_from_telemetry(tel, args.start, args.stop)
-    if not math.isfinite(ratio):
-        raise InputFormatError(
-            f"{args.log}: no usable pitch and tail angles in the window "
-            f"({props.get('n', 0)} valid samples): is this a hanging test with the tail driven?"
-        )
+    with Stages(["reading", "estimating"], "inertia", not args.no_progress) as st:
+        with st.step("reading"):
+            tel = jerboa_lab.load(args.log, profile=args.profile, progress=not args.no_progress)
+        with st.step("estimating"):
+            ratio, props = inertia_ratio_from_telemetry(tel, args.start, args.stop)
+    try:
+        check_hanging_test(ratio, props)
+    except PreconditionError as e:
+        raise PreconditionError(f"{args.log}: {e}", e.figure, e.value, e.limit) from None
     prof = load_profile(args.profile)
     print(f"i_b/i_t = {ratio:.4f}   (profile {prof.name}: {prof.robot.inertia_ratio:g})")
     print(
         f"a1 stillness = {props['stillness']:.3f}   tail swing rms = {props['phi2_rms_rad']:.3f} rad   samples = {props['n']}"
     )
-    if props["stillness"] > 0.3:
-        print(
-            "warning: a1 is far from still: the robot may not hang at its CoM, or the tail was barely driven"
-        )
     return 0

@@ -37,6 +37,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--mapping", help="mapping file for MCAPs that carry decoded signals")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse a CAN log with any damaged or cut line (default: skip and report them)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
 
 
 def _fmt_time(t: float) -> str:
@@ -47,16 +53,31 @@ def _fmt_time(t: float) -> str:
     return f"{t:.3f} s"
 
 
-def summarise(path: Path, profile: Any, bitrate: int | None, mapping: Any = None) -> dict[str, Any]:
-    """Everything ``info`` prints, as a dict (also used by tests)."""
+def summarise(
+    path: Path,
+    profile: Any,
+    bitrate: int | None,
+    mapping: Any = None,
+    strict: bool = False,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Everything ``info`` prints, as a dict (also used by tests); ``progress``: bars on stderr."""
+    from jerboa_lab.cli._common import Stages
     from jerboa_lab.ingest import read_frames
     from jerboa_lab.ingest.accounting import account
     from jerboa_lab.model.profile import load_profile
 
-    big = path.stat().st_size > 20e6  # progress bars only where reading takes a while
-    frames, info = read_frames(path, profile=profile, progress=big, mapping=mapping)
-    prof = load_profile(profile) if profile is not None else (info.profile or load_profile())
-    stats = account(frames, prof, bitrate_bps=bitrate)
+    big = path.stat().st_size > 20e6  # the reader's own bar only where reading takes a while
+    with Stages(["reading", "accounting"], f"info {path.name}", progress) as st:
+        with st.step("reading"):
+            frames, info = read_frames(
+                path, profile=profile, progress=progress and big, mapping=mapping, strict=strict
+            )
+        with st.step("accounting"):
+            prof = (
+                load_profile(profile) if profile is not None else (info.profile or load_profile())
+            )
+            stats = account(frames, prof, bitrate_bps=bitrate)
     out: dict[str, Any] = {
         "file": str(path),
         "format": info.format,
@@ -97,7 +118,26 @@ def _shown_metadata(md: dict[str, str]) -> dict[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    s = summarise(Path(args.file), args.profile, args.bitrate, args.mapping)
+    path = Path(args.file)
+    if path.is_dir():
+        from jerboa_lab.analysis.batch import expand_inputs
+        from jerboa_lab.errors import ConfigError
+
+        logs = expand_inputs([path])
+        raise ConfigError(
+            f"{path} is a folder of {len(logs)} log file(s); give one of them, "
+            f"e.g. jerboa-lab info {logs[0]}"
+            if logs
+            else f"{path} is a folder with no log file in it; give a log file"
+        )
+    s = summarise(
+        path,
+        args.profile,
+        args.bitrate,
+        args.mapping,
+        getattr(args, "strict", False),
+        progress=not args.no_progress,
+    )
     st = s.pop("stats")
     if args.json:
         d = dict(s)

@@ -19,6 +19,9 @@ version). GainSet, GainAck, Arm and EStop frames are also written as readable ev
 
 Stop with Ctrl-C (or --duration); the status line shows frames received, drops seen in the
 robot's rolling counters, receive-buffer overflow (should stay 0), bus load and file size.
+If the file cannot be written (disk full, I/O error) recording stops at once with the reason,
+the file is cut back to its last complete chunk (readable; 'jerboa-lab recover' completes it)
+and the command exits 1.
 
 CAN interfaces are written INTERFACE:CHANNEL (docs/can-interfaces.md):
   socketcan:can0                    Linux SocketCAN (set the bitrate with 'ip link')
@@ -54,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)"
     )
-    p.add_argument("-f", "--force", action="store_true", help="overwrite the output if it exists")
+    p.add_argument("-f", "--force", action="store_true", help="replace the output if it exists")
 
 
 def metadata_from_args(args: argparse.Namespace) -> dict[str, str]:
@@ -85,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".mcap":
         raise ConfigError(f"{out}: recordings are MCAP files; name it *.mcap")
     if out.exists() and not args.force:
-        raise ConfigError(f"{out} exists; pass --force to overwrite it")
+        from jerboa_lab.cli._common import refuse_existing
+
+        refuse_existing(out, args.force)  # the one overwrite rule (docs/cli.md)
     if args.duration is not None and args.duration <= 0:
         raise ConfigError("--duration must be positive")
     md = metadata_from_args(args)
@@ -135,6 +140,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"jerboa-lab: error: {args.can}: {st.source_error}", file=sys.stderr)
         return 1
     if st.recorder_error:
-        print(f"jerboa-lab: error: {out}: {st.recorder_error}", file=sys.stderr)
+        print(f"jerboa-lab: error: {st.recorder_error}", file=sys.stderr)
         return 1
     return 0

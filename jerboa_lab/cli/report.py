@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
+from pathlib import Path
+from typing import Any
 
 HELP = "composition figure, return maps and stride summary -> html/pdf/png"
 DESCRIPTION = """\
@@ -20,6 +21,10 @@ Analyse one or more logs and write the paper-style report:
 
 .html embeds everything in one file; .pdf has one page per figure plus the tables; .png is the
 composition figure alone (200 dpi).
+
+Each input that fails, holds no frame of the profile, gives no strides or is damaged is named on
+stderr and on the report page; the report is built from the rest and the exit code is 2
+(partial). An existing OUT is replaced only with --force (docs/cli.md).
 
 examples:
   jerboa-lab report run.mcap -o report.html
@@ -58,8 +63,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--jobs", "-j", type=int, default=None, metavar="N", help="processes (default all cores)"
     )
+    p.add_argument(
+        "--full-model", action="store_true",
+        help="add the simulated robot's own return maps (kick experiments at each body's gains, "
+             "a few seconds a body) to the verdicts and the return-map figure (group-by body)",
+    )  # fmt: skip
     p.add_argument("--title", default="Jerboa Lab report")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="fail a CAN log with any damaged or cut line (default: skip those lines, warn)",
+    )
+    p.add_argument("-f", "--force", action="store_true", help="replace OUT if it exists")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,24 +84,27 @@ def run(args: argparse.Namespace) -> int:
     from jerboa_lab.analysis.batch import StrideJob, concat_results, expand_inputs, run_pool
     from jerboa_lab.analysis.report import write_report
     from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
+    from jerboa_lab.cli._common import Stages, batch_exit, name_inputs, refuse_existing
     from jerboa_lab.errors import ConfigError
 
     paths = expand_inputs(args.logs, exclude=[args.output])
     if not paths:
-        raise ConfigError("no log files found")
+        raise ConfigError("no log files found in " + " ".join(args.logs))
+    refuse_existing(args.output, args.force)
     t_max = 1.0
     n = args.samples if args.align == "phase" else int(round(t_max / 0.002)) + 1
-    job = StrideJob(args.profile, args.events, args.fit_leg, args.align, n, t_max)
+    job = StrideJob(
+        args.profile, args.events, args.fit_leg, args.align, n, t_max, strict=args.strict
+    )
     results = run_pool(paths, job, jobs=args.jobs, progress=not args.no_progress)
-    for r in results:
-        if r.error:
-            print(f"jerboa-lab: {r.path}: {r.error}", file=sys.stderr)
-    ok = [r for r in results if r.table is not None]
+    notes = name_inputs(results, args)
+    ok = [r for r in results if r.table is not None and len(r.table)]
     if not ok:
-        return 1
+        raise ConfigError(
+            f"no strides in any of the {len(results)} input(s) (each is named above); "
+            "give logs of the robot hopping"
+        )
     table = concat_results(ok)
-    if not len(table):
-        raise ConfigError("no strides found in " + ", ".join(str(p) for p in paths))
     if args.group_by not in table:
         raise ConfigError(
             f"--group-by {args.group_by}: no such stride-table column (try body, file, gain_k_t)"
@@ -102,18 +121,47 @@ def run(args: argparse.Namespace) -> int:
             )
             for s in samples
         ]
-    averages = group_averages(samples, args.group_by, max_strides=args.strides)
-    maps = template_return_maps(table, group_by=args.group_by, profile=args.profile)
-    out = write_report(
-        args.output,
-        averages,
-        table,
-        maps,
-        profile=args.profile,
-        group_by=args.group_by,
-        title=args.title,
-        sources=[str(p) for p in paths],
-    )
+    stages = Stages(["averages", "return maps", "figures"], "report", not args.no_progress)
+    with stages:
+        with stages.step("averages"):
+            averages = group_averages(samples, args.group_by, max_strides=args.strides)
+        with stages.step("return maps"):
+            full = None
+            if getattr(args, "full_model", False) and args.group_by == "body":
+                from jerboa_lab.sim2d.returnmap import full_model_for_table
+
+                full = full_model_for_table(table, args.profile)
+            maps = template_return_maps(table, group_by=args.group_by, profile=args.profile,
+                                        full_model=full)  # fmt: skip
+        with stages.step("figures"):
+            out = _write_atomic(
+                write_report,
+                Path(args.output),
+                averages,
+                table,
+                maps,
+                profile=args.profile,
+                group_by=args.group_by,
+                title=args.title,
+                sources=[str(r.path) for r in ok],
+                notes=notes,
+            )
     print(f"{len(ok)} file(s), {len(table)} strides ({int(table['valid'].sum())} valid) -> {out}")
     print(format_verdicts(maps))
-    return 0 if len(ok) == len(results) else 2
+    return batch_exit(results)
+
+
+def _write_atomic(writer: Any, out: Path, *a: Any, **kw: Any) -> Path:
+    """``writer(tmp, ...)`` to a hidden name beside ``out`` (same suffix), then renamed onto it:
+    an existing report is never left half-written."""
+    import contextlib
+    import os
+
+    tmp = out.with_name(f".{out.stem}.tmp-{os.getpid()}{out.suffix}")
+    try:
+        writer(tmp, *a, **kw)
+        os.replace(tmp, out)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return out

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -23,7 +22,7 @@ Two ways to run it:
     jerboa-lab sim --body point-mass --can virtual:jerboa
     jerboa-lab sim --serve 127.0.0.1:29536            # other processes connect with python-can:
         # can.Bus(interface="socketcand", host="127.0.0.1", port=29536, channel="can0")
-    jerboa-lab sim --serve 127.0.0.1:29536 --armed --no-heartbeat --gain xdot_star=0.8
+    jerboa-lab sim --serve 127.0.0.1:29536 --armed --no-heartbeat --gain xdot_star=0.2
   The robot starts disarmed and waits for the lab's Arm frame (--armed starts it armed); while
   armed it disarms after 0.5 s without a LabHeartbeat unless --no-heartbeat. It obeys GainSet,
   Arm, EStop and LabHeartbeat from the bus. python-can's virtual bus links buses inside one
@@ -33,9 +32,9 @@ Two ways to run it:
 
   to a file, faster than real time:
     jerboa-lab sim --body planar --duration 60 -o run.mcap
-    jerboa-lab sim --body point-mass --duration 30 --gain xdot_star=0.8 --noise 2 -o fast.mcap
+    jerboa-lab sim --body point-mass --duration 30 --gain xdot_star=-0.2 --noise 2 -o back.mcap
     jerboa-lab sim --body vertical --duration 20 --drop-fraction 0.01 -o drops.log
-    jerboa-lab sim --body planar --com-offset -0.01 --duration 30 -o aft.blf
+    jerboa-lab sim --body planar --com-offset 0.012 --duration 30 -o aft.blf   # CoM 8 mm aft
   The file holds the robot's frames, timestamped as a bus recorder would see them, and, kept
   apart from them, the ground truth: body, parameters, gains and seed, true touchdown/liftoff
   times, the true state at every tick and the true per-stride w, kappa and a in the stride-table
@@ -46,9 +45,18 @@ Two ways to run it:
     .log .asc .blf   (candump -L, Vector ASC, BLF; written with python-can) with sidecars
             beside the file: FILE.truth.json (config, metadata, events), FILE.truth.parquet
             (strides) and FILE.truth_state.parquet (true state per tick).
+  An existing FILE (or sidecar) is replaced only with --force. The writing is library code,
+  jerboa_lab.sim2d.tofile (simulate_to_file, load_ground_truth).
+
+  a still robot to calibrate from:
+    jerboa-lab sim --still --duration 3 -o still.mcap
+    jerboa-lab calibrate --from still.mcap -o sim.toml
+  --still leaves the robot disarmed (no torque) for 3 s to come to rest on the ground, then
+  records --duration seconds of it lying still (default 5 s with --still).
 """
 
 DEFAULT_FILE_DURATION_S = 60.0
+STILL_DURATION_S = 5.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -132,6 +140,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument(
         "--keep-going", action="store_true", help="keep simulating after a fall (default: stop)"
     )
+    f.add_argument(
+        "--still", action="store_true",
+        help="a disarmed robot lying still on its boom (a log to calibrate from)",
+    )  # fmt: skip
+    f.add_argument("-f", "--force", action="store_true", help="replace FILE if it exists")
+    f.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
 
 
 # ----------------------------------------------------------------------------------- parsing
@@ -215,6 +229,8 @@ def run(args: argparse.Namespace) -> int:
     options = bus_options(args)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError(f"--duration must be a positive number of seconds, got {args.duration}")
+    if args.still and not args.output:
+        raise ConfigError("--still writes a file: give -o FILE (.mcap, .log, .asc, .blf)")
     if args.output:
         if args.can or args.serve:
             raise ConfigError(
@@ -298,7 +314,9 @@ def run_live(
 def run_to_file(
     args: argparse.Namespace, profile: Any, gains: dict, overrides: dict, options: Any
 ) -> int:
+    from jerboa_lab.cli._common import refuse_existing
     from jerboa_lab.errors import ConfigError
+    from jerboa_lab.sim2d.tofile import simulate_to_file, truth_paths
 
     out = Path(args.output)
     suffix = (
@@ -308,7 +326,10 @@ def run_to_file(
         raise ConfigError(f"-o {out}: unknown output type; use .mcap, .log, .asc or .blf")
     if not out.parent.exists():
         raise ConfigError(f"-o {out}: folder {out.parent} does not exist")
-    duration = args.duration if args.duration is not None else DEFAULT_FILE_DURATION_S
+    for p in truth_paths(out):
+        refuse_existing(p, args.force)
+    default = STILL_DURATION_S if args.still else DEFAULT_FILE_DURATION_S
+    duration = args.duration if args.duration is not None else default
     t0_unix = args.start_time if args.start_time is not None else round(time.time(), 6)
     sim_file = simulate_to_file(
         out,
@@ -321,202 +342,17 @@ def run_to_file(
         overrides=overrides,
         t0_unix=t0_unix,
         stop_on_fall=not args.keep_going,
-        progress=True,
+        progress=not args.no_progress,
+        still=args.still,
     )
     fell = sim_file["fell_at_s"]
     print(
-        f"jerboa-lab: wrote {out}: {sim_file['duration_s']:.1f} s of {args.body}, "
-        f"{sim_file['frames']} frames, {sim_file['strides']} strides"
-        + (f"; fell at {fell:.2f} s" if fell is not None else "")
+        f"jerboa-lab: wrote {out}: {sim_file['duration_s']:.1f} s of {args.body}"
+        + (" lying still (disarmed), " if args.still else ", ")
+        + f"{sim_file['frames']} frames"
+        + ("" if args.still else f", {sim_file['strides']} strides")
+        + (f"; fell at {fell:.2f} s" if fell is not None and not args.still else "")
         + f" ({sim_file['rtf']:.0f}x real time)",
         file=sys.stderr,
     )
     return 0
-
-
-# ----------------------------------------------------------------------------------- files
-
-
-def simulate_to_file(
-    out: Path,
-    profile: Any,
-    body: str,
-    *,
-    duration_s: float,
-    gains: dict[str, float],
-    seed: int,
-    options: Any,
-    overrides: dict[str, Any],
-    t0_unix: float,
-    stop_on_fall: bool = True,
-    progress: bool = False,
-) -> dict[str, Any]:
-    """Run headless, make the frames, write them and the ground truth. Returns a summary."""
-    import numpy as np
-
-    from jerboa_lab.model.profile import GAIN_NAMES
-    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock
-    from jerboa_lab.sim2d.headless import simulate
-
-    wall0 = time.perf_counter()
-    run = simulate(
-        profile,
-        body,
-        duration_s=duration_s,
-        gains=gains,
-        seed=seed,
-        noise=options.noise,  # the firmware reads the same noisy samples the frames carry
-        stop_on_fall=stop_on_fall,
-        progress=progress,
-        label=out.name,
-        **overrides,
-    )
-    gen = FrameGenerator(profile, body, options=options, t0_unix=t0_unix)
-    gain_arrays = {g: run.firmware[f"gain_{g}"] for g in GAIN_NAMES if f"gain_{g}" in run.firmware}
-    frames = gen.frames(TickBlock.from_simrun(run), gains=gain_arrays)
-    log_start = float(frames.t[0]) if len(frames) else t0_unix
-    shift = log_start - t0_unix  # truth times count from the first frame, like telemetry
-    truth = ground_truth(run, shift)
-    sim_duration = float(len(run.t) / run.params.control_hz)
-    meta = {
-        "source": "jerboa-lab sim",
-        "body": run.params.body.label,
-        "seed": str(seed),
-        "tail_mass_kg": repr(run.params.tail_mass_kg),
-        "com_offset_m": json.dumps(list(run.params.com_offset_m)),
-        "gains": json.dumps(run.gains),
-        "sim_params": json.dumps(run.params.to_dict()),
-        "duration_s": repr(sim_duration),
-        "noise": json.dumps(options.noise.__dict__),
-        "drop_fraction": repr(options.drop_fraction),
-        "t0_unix": repr(t0_unix),
-        "truth_time_origin_unix": repr(log_start),
-        "fell_at_s": "" if run.fell_at is None else repr(run.fell_at - shift),
-        "n_strides": str(run.n_strides),
-        "frames_sent": str(sum(gen.sent_per_id.values())),
-        "frames_dropped": str(sum(gen.dropped_per_id.values())),
-    }
-    if out.suffix.lower() == ".mcap":
-        _write_mcap(out, profile, frames, meta, truth, progress)
-    else:
-        _write_canlog(out, frames, meta, truth, progress)
-    elapsed = time.perf_counter() - wall0
-    return {
-        "frames": len(frames),
-        "strides": run.n_strides,
-        "duration_s": sim_duration,
-        "fell_at_s": None if run.fell_at is None else run.fell_at - shift,
-        "rtf": sim_duration / elapsed if elapsed > 0 else float("inf"),
-        "elapsed_s": elapsed,
-        "events": np.array([t for _, t in run.events]),
-    }
-
-
-def ground_truth(run: Any, shift: float) -> dict[str, Any]:
-    """Truth tables (pandas) with times counted from the file's first frame."""
-    import pandas as pd
-
-    state = pd.DataFrame({"t_s": run.t - shift, **{k: v for k, v in run.truth.items()}})
-    events = pd.DataFrame(
-        {"kind": [k for k, _ in run.events], "t_s": [t - shift for _, t in run.events]}
-    )
-    strides = run.strides.copy() if run.strides is not None else pd.DataFrame()
-    for col in ("t_td", "t_lo", "t_next_td"):
-        if col in strides:
-            strides[col] = strides[col] - shift
-    return {"state": state, "events": events, "strides": strides}
-
-
-def _write_mcap(
-    out: Path, profile: Any, frames: Any, meta: dict, truth: dict, progress: bool
-) -> None:
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=len(frames),
-            unit="frame",
-            unit_scale=True,
-            desc=f"writing {out.name}",
-            leave=False,
-        )
-    with RecordingWriter(out, profile, metadata=meta) as w:
-        step = 100_000
-        for i in range(0, len(frames), step):
-            w.write_frames(frames.take(slice(i, i + step)))
-            if bar is not None:
-                bar.update(min(step, len(frames) - i))
-        t0 = float(frames.t[0]) if len(frames) else 0.0
-        w.write_json("/sim/config", t0, {k: _maybe_json(v) for k, v in meta.items()})
-        w.write_table("sim/strides", truth["strides"])
-        w.write_table("sim/state", truth["state"])
-        w.write_table("sim/events", truth["events"])
-    if bar is not None:
-        bar.close()
-
-
-def _write_canlog(out: Path, frames: Any, meta: dict, truth: dict, progress: bool) -> None:
-    from jerboa_lab.ingest.canlog import write_log
-
-    write_log(out, frames, progress=progress)
-    side = {
-        "format": "jerboa-lab sim ground truth v1",
-        "frames_file": out.name,
-        "metadata": {k: _maybe_json(v) for k, v in meta.items()},
-        "events": [
-            {"kind": k, "t_s": float(t)}
-            for k, t in zip(truth["events"]["kind"], truth["events"]["t_s"], strict=True)
-        ],
-        "strides_file": out.name + ".truth.parquet",
-        "state_file": out.name + ".truth_state.parquet",
-    }
-    Path(str(out) + ".truth.json").write_text(json.dumps(side, indent=1), encoding="utf-8")
-    truth["strides"].to_parquet(str(out) + ".truth.parquet", index=False)
-    truth["state"].to_parquet(str(out) + ".truth_state.parquet", index=False)
-
-
-def _maybe_json(v: str) -> Any:
-    try:
-        return json.loads(v)
-    except (TypeError, ValueError):
-        return v
-
-
-def load_ground_truth(path: str | Path) -> dict[str, Any]:
-    """The ground truth ``jerboa-lab sim -o PATH`` wrote, from an MCAP or a CAN log's sidecars.
-
-    Returns ``{"strides", "state", "events"}`` (pandas DataFrames; times in s from the file's
-    first frame) and ``"metadata"`` (body, seed, gains, sim_params, ... decoded from JSON).
-    """
-    import pandas as pd
-
-    from jerboa_lab.errors import InputFormatError
-
-    p = Path(path)
-    if p.suffix.lower() == ".mcap":
-        from jerboa_lab.ingest.mcapfmt import read_recording
-
-        rec = read_recording(p)
-        missing = [k for k in ("sim/strides", "sim/state", "sim/events") if k not in rec.tables]
-        if missing:
-            raise InputFormatError(f"{p}: no simulator ground truth ({', '.join(missing)} missing)")
-        return {
-            "strides": rec.tables["sim/strides"],
-            "state": rec.tables["sim/state"],
-            "events": rec.tables["sim/events"],
-            "metadata": {k: _maybe_json(v) for k, v in rec.session.items()},
-        }
-    side = Path(str(p) + ".truth.json")
-    if not side.exists():
-        raise InputFormatError(f"{p}: no ground-truth sidecar {side.name} beside it")
-    doc = json.loads(side.read_text(encoding="utf-8"))
-    events = pd.DataFrame(doc.get("events", []), columns=["kind", "t_s"])
-    return {
-        "strides": pd.read_parquet(p.parent / doc["strides_file"]),
-        "state": pd.read_parquet(p.parent / doc["state_file"]),
-        "events": events,
-        "metadata": doc.get("metadata", {}),
-    }

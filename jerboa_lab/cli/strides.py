@@ -17,7 +17,19 @@ Touchdown and liftoff come from the kinematics (toe height; leg spring + damper 
 to sub-sample precision with ballistic fits of the flights. Where the robot reports its mode the
 per-stride disagreement is in td_robot_dt / lo_robot_dt; --events robot uses the robot's events.
 After the table, a verdict per template (kappa, w, pitch, shape, speed, apex) says whether its
-stride-to-stride return map is stable, from the valid strides.
+stride-to-stride return map is stable, from the valid strides, beside the templates'
+predictions and (--full-model) the simulated robot's own; the table's first line names the
+event source used.
+
+Each input that fails, holds no frame of the profile, gives no strides or is damaged is named
+on stderr (and in the output's metadata); the table is built from the rest and the exit code is
+2 (partial). An existing output is replaced only with --force (docs/cli.md).
+
+A folder OUT is a partitioned Parquet dataset with one partition per input, keyed by its name
+and content hash (file=run.mcap-<sha256[:12]>), so day1/run.mcap and day2/run.mcap never
+collide; every row carries source_path and source_sha256. Writing into an existing dataset adds
+the new inputs' partitions; replacing the partitions of inputs given before needs --force; old
+partitions of inputs not given are kept and listed (--clean removes them).
 
 --jobs N runs the files in N worker processes (default: all cores), largest files first; the
 same workers then format the CSV rows and compute the templates' predicted eigenvalues. The
@@ -27,6 +39,7 @@ examples:
   jerboa-lab strides run.mcap -o strides.csv
   jerboa-lab strides logs/ 'archive/**/*.log' -o strides.parquet --jobs 2
   jerboa-lab strides logs/ -o dataset/                 # partitioned Parquet (one folder per file)
+  jerboa-lab strides day2/ -o dataset/                 # add day 2's files to the dataset
   jerboa-lab strides run.mcap --fit-leg -o strides.csv # fit the leg's omega, damping first
   jerboa-lab strides archive/ --dask tcp://127.0.0.1:8786 -o dataset/
   duckdb -c "select body, avg(kappa) from read_parquet('dataset/**/*.parquet',
@@ -60,14 +73,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="ADDRESS",
         help="run the per-file jobs on a Dask scheduler, e.g. tcp://host:8786",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (on stderr)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="fail a CAN log with any damaged or cut line (default: skip those lines, warn)",
+    )
     p.add_argument("--no-verdicts", action="store_true", help="skip the return-map verdicts")
+    p.add_argument(
+        "--full-model", action="store_true",
+        help="add the full model's prediction to the verdicts: kick experiments on the simulated "
+             "robot at each body's gains (a few seconds a body; docs/fidelity.md)",
+    )  # fmt: skip
+    p.add_argument(
+        "-f", "--force", action="store_true",
+        help="replace an existing table, or the dataset partitions of inputs given before",
+    )  # fmt: skip
+    p.add_argument(
+        "--clean", action="store_true",
+        help="dataset: remove the partitions of inputs not given this time",
+    )  # fmt: skip
 
 
 def _summary(results: list[Any], df: Any, out: Any) -> None:
-    ok = [r for r in results if r.table is not None]
+    ok = [r for r in results if r.table is not None and len(r.table)]
     n_valid = int(df["valid"].sum()) if len(df) else 0
-    print(f"{len(ok)} file(s), {len(df)} strides ({n_valid} valid)", end="")
+    skipped = len(results) - len(ok)
+    more = f" ({skipped} of {len(results)} input(s) failed or gave none)" if skipped else ""
+    print(f"{len(ok)} file(s), {len(df)} strides ({n_valid} valid){more}", end="")
     print(f" -> {out}" if out else "")
     if len(df) and df["reason"].astype(str).ne("").any():
         counts = df.loc[~df["valid"], "reason"].astype(str).str.split("+").explode().value_counts()
@@ -90,14 +123,13 @@ def _summary(results: list[Any], df: Any, out: Any) -> None:
         )
 
 
-def _finish(args: argparse.Namespace, results: list[Any], out_dir: Any, executor: Any) -> int:
+def _finish(args: argparse.Namespace, results: list[Any], executor: Any) -> int:
     """Stack, write and summarise the tables, and print the verdicts. With ``executor`` (the
     pool of the files) the templates' predictions run there meanwhile."""
-    from jerboa_lab.analysis.batch import concat_results, write_table
+    from jerboa_lab.analysis.batch import concat_results, write_dataset, write_table
+    from jerboa_lab.cli._common import batch_exit, name_inputs
 
-    failed = [r for r in results if r.error]
-    for r in failed:
-        print(f"jerboa-lab: {r.path}: {r.error}", file=sys.stderr)
+    name_inputs(results, args)
     df = concat_results(results)
     verdicts = not args.no_verdicts and len(df)
     pending = None
@@ -105,16 +137,77 @@ def _finish(args: argparse.Namespace, results: list[Any], out_dir: Any, executor
         from jerboa_lab.analysis.returnmaps import submit_predictions
 
         pending = submit_predictions(df, executor)
-    if args.output and out_dir is None:
+    if args.output and _is_dataset(args.output):
+        _say_dataset(write_dataset(args.output, results, clean=args.clean))
+    elif args.output:
         write_table(df, args.output, results)
     _summary(results, df, args.output)
     if verdicts:
         from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
 
-        print(format_verdicts(template_return_maps(df, predictions=pending)))
-    if failed and len(failed) == len(results):
-        return 1
-    return 2 if failed else 0
+        full = None
+        if getattr(args, "full_model", False):
+            from jerboa_lab.sim2d.returnmap import full_model_for_table
+
+            full = full_model_for_table(df, args.profile)
+        print(format_verdicts(template_return_maps(df, predictions=pending, full_model=full)))
+    return batch_exit(results)
+
+
+def _is_dataset(out: str) -> bool:
+    return not out.lower().endswith((".csv", ".parquet", ".pq"))
+
+
+def _say_dataset(rep: Any) -> None:
+    """What happened to the old partitions, on stderr."""
+
+    def keys(ks: list[str]) -> str:
+        return ", ".join(f"file={k}" for k in ks[:5]) + (
+            f" and {len(ks) - 5} more" if len(ks) > 5 else ""
+        )
+
+    if rep.replaced:
+        print(f"jerboa-lab: replaced {len(rep.replaced)} old partition(s) of these inputs: "
+              f"{keys(rep.replaced)}", file=sys.stderr)  # fmt: skip
+    if rep.kept_failed:
+        print(f"jerboa-lab: kept {len(rep.kept_failed)} old partition(s) of inputs that failed "
+              f"now: {keys(rep.kept_failed)}", file=sys.stderr)  # fmt: skip
+    if rep.removed:
+        print(f"jerboa-lab: --clean removed {len(rep.removed)} partition(s) of inputs not given: "
+              f"{keys(rep.removed)}", file=sys.stderr)  # fmt: skip
+    if rep.left:
+        print(f"jerboa-lab: left {len(rep.left)} partition(s) of inputs not given this time: "
+              f"{keys(rep.left)} (--clean removes them)", file=sys.stderr)  # fmt: skip
+
+
+def _check_output(args: argparse.Namespace, paths: list[Any]) -> None:
+    """The overwrite rule, before any work: an existing table, or dataset partitions of these
+    inputs, are replaced only with --force."""
+    from pathlib import Path
+
+    from jerboa_lab.analysis.batch import dataset_sources
+    from jerboa_lab.cli._common import refuse_existing
+    from jerboa_lab.errors import ConfigError, OutputExistsError
+
+    if not args.output:
+        if args.clean:
+            raise ConfigError("--clean is for a dataset folder given with -o")
+        return
+    if not _is_dataset(args.output):
+        if args.clean:
+            raise ConfigError("--clean is for a dataset folder; -o names a single table")
+        refuse_existing(args.output, args.force)
+        return
+    before = dataset_sources(args.output)
+    given = {str(Path(p).resolve()) for p in paths}
+    clash = [k for k, src in before.items() if src in given]
+    if clash and not args.force:
+        raise OutputExistsError(
+            args.output,
+            f"it holds the partitions of {len(clash)} of these inputs (file={clash[0]}"
+            + (", ..." if len(clash) > 1 else "")
+            + "); pass --force to replace them",
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -126,18 +219,20 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("no log files found in " + " ".join(args.logs))
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError("--jobs must be at least 1")
+    _check_output(args, paths)
     csv_rows = bool(args.output) and args.output.lower().endswith(".csv") and not args.dask
     job = StrideJob(
-        profile=args.profile, events=args.events, fit_leg=args.fit_leg, csv_rows=csv_rows
+        profile=args.profile,
+        events=args.events,
+        fit_leg=args.fit_leg,
+        csv_rows=csv_rows,
+        strict=args.strict,
     )
     progress = not args.no_progress
     if args.dask:
-        out_dir = (
-            args.output if args.output and not args.output.endswith((".csv", ".parquet")) else None
-        )
-        results = run_dask(paths, job, address=args.dask, out_dir=out_dir, progress=progress)
-        return _finish(args, results, out_dir, None)
+        results = run_dask(paths, job, address=args.dask, progress=progress)
+        return _finish(args, results, None)
     # one pool for the files and then the verdicts' template predictions
     with open_pool(args.jobs, len(paths)) as ex:
         results = run_pool(paths, job, jobs=args.jobs, progress=progress, executor=ex)
-        return _finish(args, results, None, ex)
+        return _finish(args, results, ex)

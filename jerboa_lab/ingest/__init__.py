@@ -138,9 +138,18 @@ def _mcap_info(path: Path, res: Any, want_profile: bool) -> ReadInfo:
 
 
 def read_frames(
-    path: str | Path, *, profile: Any = None, progress: bool = False, mapping: Any = None
+    path: str | Path,
+    *,
+    profile: Any = None,
+    progress: bool = False,
+    mapping: Any = None,
+    strict: bool = False,
 ) -> tuple[FrameBatch, ReadInfo]:
-    """All raw CAN frames of a file (MCAP or CAN log) and what else it held."""
+    """All raw CAN frames of a file (MCAP or CAN log) and what else it held.
+
+    Damage is reported in ``problems`` (and ``truncated``), not raised; ``strict=True`` makes a
+    damaged or cut line of a CAN log an :class:`InputFormatError` instead (all-or-nothing).
+    """
     from jerboa_lab.model.frames import FrameBatch
 
     path = Path(path)
@@ -153,12 +162,18 @@ def read_frames(
         return (frames if frames is not None else FrameBatch.empty()), info
     from jerboa_lab.ingest.canlog import read_log
 
-    frames, li = read_log(path, progress=progress)
+    frames, li = read_log(path, progress=progress, strict=strict)
     info = ReadInfo(
         path=str(path),
         format=li.format,
         channels=li.channels,
         channel_index=li.channel_index,
+        truncated=li.truncated,
+        recovered=(
+            f"{li.frames} frames, lines 1-{li.truncated_line.lineno - 1}"
+            if li.truncated_line is not None
+            else None
+        ),
         problems=li.problems,
         raw=li,
     )
@@ -185,17 +200,21 @@ def load(
     rate_hz: float | None = None,
     mapping: Any = None,
     progress: bool = False,
+    strict: bool = False,
 ) -> Telemetry:
     """The telemetry table of a log: MCAP (ours, ROS 2 CAN frames, or mapped signals) or a CAN log.
 
     ``profile``: a profile name/path/object; default: the profile the recording carries, else
     ``jerboa-boom-v1``. ``mapping``: a mapping file for MCAPs that carry decoded signals.
+    ``strict``: a damaged or cut CAN-log line raises instead of being skipped and reported.
     """
     from jerboa_lab.model.convert import frames_to_telemetry
     from jerboa_lab.model.profile import load_profile
 
     path = Path(path)
-    frames, info = read_frames(path, profile=profile, progress=progress, mapping=mapping)
+    frames, info = read_frames(
+        path, profile=profile, progress=progress, mapping=mapping, strict=strict
+    )
     tel = getattr(info.raw, "telemetry", None) if info.format == "mcap" else None
     prof = load_profile(profile) if profile is not None else (info.profile or load_profile())
     if tel is None:
@@ -221,7 +240,52 @@ def load(
         extra.setdefault("recording_metadata", {k: str(v) for k, v in info.metadata.items()})
     if info.channels:
         extra.setdefault("channels", list(info.channels))
+    _seed_gains_at_start(tel, info.metadata, prof)
     return tel
+
+
+def _seed_gains_at_start(tel: Telemetry, metadata: dict[str, Any], prof: Any) -> None:
+    """Gain columns before the robot's first report of each gain: the gains at start that the
+    recording's session metadata declares (``<record>.gains``, a JSON object, as ``sim``
+    writes), instead of NaN. Only known gains with finite values are used (a recording may
+    predate the profile's present bounds, so they are not applied);
+    ``meta.extra["gains_at_start"]`` says which key they came from."""
+    import json
+    import math
+
+    import numpy as np
+
+    key = next((k for k in metadata if k.endswith("session.gains")), None)
+    if key is None:
+        return
+    try:
+        declared = json.loads(str(metadata[key]))
+    except ValueError:
+        return
+    if not isinstance(declared, dict):
+        return
+    seeded = []
+    for name, value in declared.items():
+        col, spec = f"gain_{name}", prof.gains.get(name)
+        if spec is None or col not in tel.columns or not isinstance(value, (int, float)):
+            continue
+        v = float(value)
+        if not math.isfinite(v):
+            continue
+        arr = np.asarray(tel.columns[col], np.float64)
+        first = np.flatnonzero(np.isfinite(arr))
+        k = int(first[0]) if first.size else len(arr)
+        if k == 0:
+            continue
+        if k < len(arr) and math.isclose(arr[k], v, rel_tol=1e-6, abs_tol=1e-9):
+            v = float(arr[k])  # the same gain as the bus carries it (float32): no false change
+        if not arr.flags.writeable:
+            arr = arr.copy()
+        arr[:k] = v
+        tel.columns[col] = arr
+        seeded.append(name)
+    if seeded:
+        tel.meta.extra["gains_at_start"] = {"from": key, "gains": seeded}
 
 
 def open_source(spec: str | Path, **kwargs: Any) -> Source:

@@ -668,6 +668,16 @@ class LiveBusSource(Source):
             self._recorder.event(kind, dict(data), time.time() if t is None else t)
 
     @property
+    def recorder(self) -> Any:
+        """The :class:`~jerboa_lab.ingest.recorder.Recorder` (None when not recording)."""
+        return self._recorder
+
+    @property
+    def recorder_error(self) -> str | None:
+        """None while the recording is healthy (or off); else why it stopped (Recorder.error)."""
+        return self._recorder.error if self._recorder is not None else None
+
+    @property
     def recording_path(self) -> Path | None:
         return self.record_path if self._recorder is not None else None
 

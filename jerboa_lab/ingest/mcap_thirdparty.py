@@ -39,6 +39,14 @@ from jerboa_lab.ingest.mcap_recover import ChannelRec, McapScan, MessageBlock, S
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
 
 ROS2_FRAME_SCHEMAS = ("can_msgs/msg/Frame", "can_msgs/Frame")
+ROS2_FDFRAME_SCHEMAS = (
+    "can_msgs/msg/FdFrame",
+    "can_msgs/FdFrame",
+    "ros2_socketcan_msgs/msg/FdFrame",
+    "ros2_socketcan_msgs/FdFrame",
+)
+"""CAN FD frames (``header``, ``id``, ``is_extended``, ``is_error``, ``len``, ``uint8[] data``);
+read through the schema's own definition, one message at a time."""
 KIND_RECORDING = "jerboa-recording"
 KIND_FRAMES = "can-frames"
 KIND_SIGNALS = "signals"
@@ -807,6 +815,13 @@ class _Decoder:
             return "ignored"
         if enc == "cdr" and sch is not None and sch.name in ROS2_FRAME_SCHEMAS:
             return "ros2-frame"
+        if enc == "cdr" and sch is not None and sch.name in ROS2_FDFRAME_SCHEMAS:
+            try:
+                self.ros[ch.id] = Ros2Schema(sch.name, sch.data.decode("utf-8"))
+            except (ValueError, UnicodeDecodeError) as e:
+                self.scan.problems.append(f"channel {ch.topic!r}: cannot read its schema: {e}")
+                return "ignored"
+            return "ros2-fdframe"
         if enc == "json":
             try:
                 obj = json.loads(bytes(blk.payload(first_row)))
@@ -978,8 +993,41 @@ def _one_block(
             if len(parts) > 1:
                 fb = fb.take(np.argsort(np.concatenate(rows), kind="stable"))  # file order
             frames.append(fb)
+        elif role == "ros2-fdframe":
+            frames.append(_fd_frames(dec, cid, sub, scan))
         elif role == "mapped":
             _mapped_block(cid, sub, dec, series, scan)
+
+
+def _fd_frames(dec: _Decoder, cid: int, sub: MessageBlock, scan: McapScan) -> FrameBatch:
+    """CAN FD frame messages (ROS 2) to frames; FD payloads over 8 bytes are skipped, noted."""
+    topic = scan.channels[cid].topic
+    objs, keep, long_ = [], [], 0
+    for i, o in enumerate(dec.dicts(cid, sub)):
+        if not isinstance(o, dict):
+            continue
+        n = int(o.get("len", len(o.get("data", ()))))
+        if n > 8:
+            long_ += 1
+            continue
+        hdr = o.get("header") or {}
+        objs.append({**o, "timestamp": hdr.get("stamp"), "dlc": n, "data": o["data"][:n]})
+        keep.append(i)
+    if len(keep) + long_ < len(sub):
+        scan.problems.append(
+            f"{sub.where}: {len(sub) - len(keep) - long_} undecodable FdFrame message(s) on {topic!r}: skipped"
+        )
+    if long_:
+        scan.problems.append(
+            f"{sub.where}: {long_} CAN FD frame(s) with more than 8 data bytes on {topic!r}: "
+            "skipped (the robot's bus is classical CAN)"
+        )
+    log_t = sub.log_time.astype(np.float64) * 1e-9
+    try:
+        return dicts_to_frames(objs, log_t[np.asarray(keep, np.int64)])
+    except (ValueError, TypeError, KeyError) as e:
+        scan.problems.append(f"{sub.where}: bad FdFrame message on {topic!r} ({e}): block skipped")
+        return FrameBatch.empty()
 
 
 def _dict_frames(

@@ -20,6 +20,7 @@ recovers truncated or damaged files through :mod:`jerboa_lab.ingest.mcap_recover
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import struct
@@ -55,6 +56,7 @@ from jerboa_lab.ingest.mcap_recover import (
     OP_SCHEMA,
     OP_STATISTICS,
     OP_SUMMARY_OFFSET,
+    ChunkRef,
     McapScan,
     MessageBlock,
     in_channels,
@@ -68,6 +70,9 @@ FRAMES_TOPIC = "/jerboa/can/frames"
 EVENTS_TOPIC = "/jerboa/events"
 DECODED_PREFIX = "/jerboa/decoded/"
 TABLES_PREFIX = "/jerboa/tables/"
+FOXGLOVE_PREFIX = (
+    "/jerboa/foxglove/"  # view channels (jerboa_lab.exports.foxglove): never read back
+)
 FRAME_BLOCK_SCHEMA = "jerboa.CanFrameBlock"
 FRAME_BLOCK_ENCODING = "jerboa-frame-block-v1"
 EVENT_SCHEMA = "jerboa.Event"
@@ -277,11 +282,13 @@ class RecordingWriter:
             raise ValueError(f"compression must be 'zstd', 'lz4' or '' (none), not {compression!r}")
         if not chunk_s > 0:
             raise ValueError("chunk_s must be > 0")
+        self._path: Path | None = None
         if hasattr(path_or_stream, "write"):
             self._f: IO[bytes] = path_or_stream  # type: ignore[assignment]
             self._owns = False
         else:
-            self._f = Path(path_or_stream).open("wb")  # type: ignore[arg-type]  # noqa: SIM115
+            self._path = Path(path_or_stream)  # type: ignore[arg-type]
+            self._f = self._path.open("wb")  # noqa: SIM115
             self._owns = True
         self.profile = profile
         self.chunk_s = float(chunk_s)
@@ -293,6 +300,7 @@ class RecordingWriter:
         self._compress = self._compressor(compression)
         self.frames_written = 0
         self.bytes_written = 0
+        self._durable = 0  # bytes_written at the last successful flush to the OS
         self._crc = 0
         self._closed = False
         self._schemas: list[bytes] = []
@@ -356,7 +364,7 @@ class RecordingWriter:
         self.attach(
             dbc_rel, profile.dbc_bytes or profile.dbc_path.read_bytes(), "application/x-dbc"
         )
-        self._f.flush()
+        self._flush_os()
 
     # --------------------------------------------------------------------------- plumbing
     @staticmethod
@@ -417,6 +425,10 @@ class RecordingWriter:
         chunk.add(cid, seq, log_ns, data)
         self._t_start = log_ns if self._t_start is None else min(self._t_start, log_ns)
         self._t_end = max(self._t_end, log_ns)
+
+    def _flush_os(self) -> None:
+        self._f.flush()
+        self._durable = self.bytes_written
 
     def _check_open(self) -> None:
         if self._closed:
@@ -481,6 +493,27 @@ class RecordingWriter:
             self._add(self._main, cid, _ns(t), _dumps(dict(obj)))
             self._maybe_wall_flush()
 
+    def write_message(
+        self,
+        topic: str,
+        log_time_ns: int,
+        data: bytes,
+        *,
+        schema_name: str,
+        schema_encoding: str,
+        schema_data: bytes,
+        message_encoding: str,
+    ) -> None:
+        """Record one message of a view channel under ``FOXGLOVE_PREFIX`` (the Foxglove-native
+        channels). They go to the side chunks, which reading a recording skips undecompressed."""
+        with self._lock:
+            self._check_open()
+            if not topic.startswith(FOXGLOVE_PREFIX):
+                raise ValueError(f"view channels live under {FOXGLOVE_PREFIX}, not {topic!r}")
+            cid = self._channel(topic, schema_name, schema_encoding, schema_data, message_encoding)
+            self._add(self._aux, cid, int(log_time_ns), bytes(data))
+            self._maybe_wall_flush()
+
     def write_table(self, topic: str, table: Any) -> None:
         """Record a pandas DataFrame (e.g. the simulator's ground-truth stride table), lossless."""
         import pyarrow as pa
@@ -523,13 +556,53 @@ class RecordingWriter:
                     + _s(media_type),
                 )
             )
-            self._f.flush()
+            self._flush_os()
 
     def flush(self) -> None:
         """Close the open chunk now and hand it to the OS (the recorder may call this on a timer)."""
         with self._lock:
             if not self._closed:
                 self._finish_chunk()
+
+    def flush_if_due(self) -> bool:
+        """Close the open chunk if it was opened ``chunk_s`` of wall-clock time ago; True if so.
+
+        The recorder calls this on a timer, so a bus that goes silent still gets its last frames
+        to disk within ``chunk_s`` (the check in the write calls only runs when data arrives).
+        A chunk's wall-clock age counts from the first call that saw it holding data.
+        """
+        with self._lock:
+            if self._closed:
+                return False
+            if not (self._pending or self._main or self._aux):
+                self._chunk_wall = self._clock()
+                return False
+            if self._clock() - self._chunk_wall >= self.chunk_s:
+                self._finish_chunk()
+                return True
+            return False
+
+    def abandon(self) -> None:
+        """Close the file after a failed write, keeping only what reached the OS intact.
+
+        Nothing more is written (on a full disk the summary could not be); the file is cut back
+        to the end of the last chunk that was flushed whole, so it reads as a recording that
+        ended there (``truncated=True``) with every complete chunk, instead of one ending in
+        the half of a record the failed write left.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if not self._owns:
+                return
+            with contextlib.suppress(OSError, ValueError):
+                os.ftruncate(self._f.fileno(), self._durable)
+            with contextlib.suppress(OSError, ValueError):
+                self._f.close()  # may flush (part of) the buffer once more: cut again below
+            if self._path is not None:
+                with contextlib.suppress(OSError):
+                    os.truncate(self._path, self._durable)
 
     def close(self) -> None:
         """Write the last chunk, the summary and the footer."""
@@ -567,7 +640,7 @@ class RecordingWriter:
         self._main, self._aux = _Chunk(), _Chunk()
         self._chunk_t0 = None
         self._chunk_wall = self._clock()
-        self._f.flush()
+        self._flush_os()
 
     def _write_chunk(self, c: _Chunk) -> None:
         records = bytes(c.buf)
@@ -857,7 +930,11 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
             f"{scan.source}: not a Jerboa Lab recording (no {FRAMES_TOPIC} channel of encoding "
             f"{FRAME_BLOCK_ENCODING}); third-party MCAP is read by read_mcap"
         )
-    decoded_ids = {c.id for c in scan.channels.values() if c.topic.startswith(DECODED_PREFIX)}
+    decoded_ids = {
+        c.id
+        for c in scan.channels.values()
+        if c.topic.startswith((DECODED_PREFIX, FOXGLOVE_PREFIX))
+    }
     wanted = set(scan.channels) - decoded_ids
     frame_ids = {c.id for c in scan.channels.values() if c.message_encoding == FRAME_BLOCK_ENCODING}
     # Frame count bound from the uncompressed chunk sizes: one allocation, usually no regrowth.
@@ -912,6 +989,8 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
             bar.close()
     rec.frames = out.take(slice(0, n)) if n < len(out) else out
     rec.problems[:0] = scan.problems
+    if scan.skipped:
+        rec.problems.insert(0, damage_summary(scan, frame_ids, n))
     rec.truncated = scan.truncated
     rec.bytes_total = scan.bytes_total
     rec.bytes_recovered = scan.bytes_recovered
@@ -926,6 +1005,23 @@ def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool)
     for v in rec.json_topics.values():
         v.sort(key=lambda x: x[0])
     return rec
+
+
+def damage_summary(scan: McapScan, frame_ids: set[int], frames_read: int) -> str:
+    """One line saying how much of a recording its corrupt chunks cost (first in ``problems``)."""
+    lost_ids = {id(c) for c in scan.skipped}
+
+    def has_frames(c: ChunkRef) -> bool:
+        return c.channel_ids is None or bool(c.channel_ids & frame_ids)
+
+    framed = [c for c in scan.chunks if has_frames(c)]
+    framed_lost = sum(1 for c in framed if id(c) in lost_ids)
+    share = framed_lost / max(len(framed), 1)
+    return (
+        f"{len(scan.skipped)} of {len(scan.chunks)} chunks corrupt and skipped: {framed_lost} of "
+        f"{len(framed)} chunks of CAN frames lost ({100.0 * share:.0f} %), {frames_read} frames "
+        "read"
+    )
 
 
 def _grown(out: FrameBatch, n: int, cap: int) -> FrameBatch:

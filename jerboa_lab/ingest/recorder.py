@@ -5,6 +5,16 @@ queue) and writes them with :class:`jerboa_lab.ingest.mcapfmt.RecordingWriter`. 
 that matter when reading an experiment later — GainSet, GainAck, Arm and EStop, whether sent by
 this host or received — are also written as events with their decoded values, so a tuning session
 reads as a list of changes without decoding the raw frames.
+
+Crash safety: the writer thread wakes every ``flush_interval_s`` and closes a chunk that has
+been open for ``chunk_s`` of wall-clock time even when no frame arrives, so a bus that goes
+silent still has its last frames on disk within ``chunk_s``, whenever the process dies later.
+
+A recorder that cannot write (disk full, I/O error) stops loudly: :attr:`Recorder.error` becomes
+a one-line message (``recording stopped: No space left on device writing run.mcap``), the error is
+logged, nothing more is queued, and the file is cut back to its last complete chunk so it stays
+readable (``truncated=True``). The dashboard shows the message on every page; the commands
+exit non-zero.
 """
 
 from __future__ import annotations
@@ -14,7 +24,7 @@ import os
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +67,10 @@ def control_events(frames: FrameBatch, profile: Any) -> list[tuple[float, str, d
     return out
 
 
+class _Messages(list):  # type: ignore[type-arg]
+    """A queued list of view-channel messages (:meth:`Recorder.submit_messages`)."""
+
+
 class Recorder:
     """Write submitted frame batches to an MCAP recording on a background thread."""
 
@@ -76,7 +90,7 @@ class Recorder:
         self.chunk_s = chunk_s
         self.max_pending_frames = max_pending_frames
         self.flush_interval_s = flush_interval_s
-        self._q: deque[FrameBatch | tuple[float, str, dict[str, Any]]] = deque()
+        self._q: deque[FrameBatch | _Messages | tuple[float, str, dict[str, Any]]] = deque()
         self._pending = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -84,8 +98,32 @@ class Recorder:
         self._writer: Any = None
         self.frames_written = 0
         self.events_written = 0
+        self.messages_written = 0  # view-channel messages (submit_messages)
         self.overflow = 0
-        self.error: str | None = None
+        self.lost_after_error = 0  # frames submitted after the recorder stopped on an error
+        self._error: str | None = None
+
+    @property
+    def error(self) -> str | None:
+        """None while healthy; once a write failed, one line naming the failure and the file."""
+        return self._error
+
+    def _fail(self, e: BaseException) -> None:
+        """Record the first failure, log it, and close what can be closed (file stays readable)."""
+        if self._error is None:
+            why = (e.strerror or str(e)) if isinstance(e, OSError) else f"{type(e).__name__}: {e}"
+            self._error = f"recording stopped: {why} writing {self.path}"
+            log.error("%s", self._error)
+        self._abandon()
+        self._q.clear()
+        self._pending = 0
+
+    def _abandon(self) -> None:
+        if self._writer is not None:
+            try:
+                self._writer.abandon()
+            except Exception:  # the file is already as good as it gets
+                log.exception("closing %s after a failed write", self.path)
 
     def start(self) -> Recorder:
         from jerboa_lab.ingest.mcapfmt import RecordingWriter
@@ -111,14 +149,31 @@ class Recorder:
         """Queue a batch (never blocks). Beyond ``max_pending_frames`` the batch is counted lost."""
         if not len(frames):
             return
+        if self._error is not None:
+            self.lost_after_error += len(frames)
+            return
         if self._pending + len(frames) > self.max_pending_frames:
             self.overflow += len(frames)
             return
         self._pending += len(frames)
         self._q.append(frames)
 
+    def submit_messages(self, messages: Sequence[Any]) -> None:
+        """Queue messages of view channels to write into the same file (never blocks).
+
+        The hook through which the CLI composes in e.g. the Foxglove-native channels
+        (:mod:`jerboa_lab.exports.foxglove`) without this module importing analysis: each message
+        has ``channel`` (``topic``, ``schema_name``, ``schema_encoding``, ``schema_data``,
+        ``message_encoding``), ``log_time_ns`` and ``data`` (see ``RecordingWriter.write_message``).
+        """
+        if self._error is not None or not messages:
+            return
+        self._q.append(_Messages(messages))
+
     def event(self, kind: str, data: Mapping[str, Any], t: float | None = None) -> None:
         """Queue a user event (trial marker, note...)."""
+        if self._error is not None:
+            return
         self._q.append((time.time() if t is None else float(t), kind, dict(data)))
         self._wake.set()
 
@@ -126,8 +181,14 @@ class Recorder:
     def _loop(self) -> None:
         while True:
             stopping = self._stop.is_set()
-            self._write_pending()
-            if stopping or self.error:
+            try:
+                self._write_pending()
+                if not stopping:
+                    self._writer.flush_if_due()  # the wall-clock chunk close, even when silent
+            except Exception as e:  # disk full, I/O error: stop loudly, keep the source running
+                self._fail(e)
+                return
+            if stopping:
                 return
             self._wake.wait(self.flush_interval_s)
             self._wake.clear()
@@ -135,27 +196,38 @@ class Recorder:
     def _write_pending(self) -> None:
         batches: list[FrameBatch] = []
         events: list[tuple[float, str, dict[str, Any]]] = []
+        views: list[Any] = []
         while self._q:
             item = self._q.popleft()
             if isinstance(item, FrameBatch):
                 batches.append(item)
                 self._pending -= len(item)
+            elif isinstance(item, _Messages):
+                views.extend(item)
             else:
                 events.append(item)
-        if not batches and not events:
+        if not batches and not events and not views:
             return
-        try:
-            if batches:
-                frames = FrameBatch.concat(batches)
-                self._writer.write_frames(frames)
-                self.frames_written += len(frames)
-                events.extend(control_events(frames, self.profile))
-            for t, kind, data in sorted(events, key=lambda e: e[0]):
-                self._writer.write_event(t, kind, data)
-                self.events_written += 1
-        except Exception as e:  # disk full, ...: stop writing, keep the source running
-            self.error = f"{type(e).__name__}: {e}"
-            log.error("recording to %s failed: %s", self.path, e)
+        if batches:
+            frames = FrameBatch.concat(batches)
+            self._writer.write_frames(frames)
+            self.frames_written += len(frames)
+            events.extend(control_events(frames, self.profile))
+        for t, kind, data in sorted(events, key=lambda e: e[0]):
+            self._writer.write_event(t, kind, data)
+            self.events_written += 1
+        for m in views:
+            c = m.channel
+            self._writer.write_message(
+                c.topic,
+                m.log_time_ns,
+                m.data,
+                schema_name=c.schema_name,
+                schema_encoding=c.schema_encoding,
+                schema_data=c.schema_data,
+                message_encoding=c.message_encoding,
+            )
+            self.messages_written += 1
 
     def close(self) -> None:
         """Write everything queued and finish the file."""
@@ -165,18 +237,20 @@ class Recorder:
             self._thread.join()
             self._thread = None
         if self._writer is not None:
-            if not self.error:
-                self._write_pending()
-            try:
-                self._writer.close()
-            except Exception as e:
-                self.error = self.error or f"{type(e).__name__}: {e}"
+            if self._error is None:
+                try:
+                    self._write_pending()
+                    self._writer.close()
+                except Exception as e:
+                    self._fail(e)
+            else:
+                self._abandon()
             self._writer = None
 
     @property
     def bytes_written(self) -> int:
         w = self._writer
-        n = getattr(w, "bytes_written", None) if w is not None else None
+        n = getattr(w, "bytes_written", None) if w is not None and not self._error else None
         if isinstance(n, int):
             return n
         try:

@@ -93,8 +93,8 @@ class BusConfig:
 class BoomCalibration:
     """Boom geometry: z = h_pivot + R sin(elev), x = R cos(elev) * yaw (arc length at hip height)."""
 
-    radius_m: float = 1.2
-    pivot_height_m: float = 0.15
+    radius_m: float
+    pivot_height_m: float
     yaw_zero_rad: float = 0.0
     elevation_zero_rad: float = 0.0
     pitch_zero_rad: float = 0.0
@@ -112,9 +112,11 @@ class MotorCalibration:
 class TorqueCalibration:
     """Motor current to torque: K_T, or a flux-saturation table (odd-extended) when given."""
 
-    kt_nm_per_a: float = 0.095
-    motor_stall_nm: float = 3.5
+    kt_nm_per_a: float
+    motor_stall_nm: float
     current_a: tuple[float, ...] | None = None
+    motor_temp_warn_c: float = 60.0  # winding temperature: warn from here
+    motor_temp_limit_c: float = 80.0  # past this the dashboard raises an alarm
     torque_nm: tuple[float, ...] | None = None
 
     def torque(self, current_a: np.ndarray | float) -> np.ndarray:
@@ -134,15 +136,18 @@ class TorqueCalibration:
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Rigid-body parameters of the planar tailed monoped (paper's Table I and domain digest)."""
+    """Rigid-body parameters of the planar tailed monoped (paper's Table I and domain digest).
 
-    body_mass_kg: float = 2.269
-    tail_mass_kg: float = 0.150
-    leg_length_m: float = 0.105
-    tail_length_m: float = 0.3
-    inertia_ratio: float = 0.758
-    com_offset_m: tuple[float, float] = (0.0, 0.0)
-    gravity_mps2: float = 9.81
+    No defaults: the profile TOML is the one home of a robot's constants (a missing key is a
+    ProfileError naming file and key)."""
+
+    body_mass_kg: float
+    tail_mass_kg: float
+    leg_length_m: float
+    tail_length_m: float
+    inertia_ratio: float
+    com_offset_m: tuple[float, float]
+    gravity_mps2: float
 
     @property
     def total_mass_kg(self) -> float:
@@ -169,8 +174,8 @@ class RobotParams:
 class LegModel:
     """Stance spring-damper of the compliant leg, as natural frequency and damping ratio."""
 
-    omega_radps: float = 30.0
-    damping_ratio: float = 0.12
+    omega_radps: float
+    damping_ratio: float
 
     def stiffness(self, mass_kg: float) -> float:
         """k_s = m * omega^2 (N/m)."""
@@ -180,7 +185,7 @@ class LegModel:
         """c = 2 * beta * omega * m (N*s/m)."""
         return 2.0 * self.damping_ratio * self.omega_radps * mass_kg
 
-    def static_sag_m(self, gravity: float = 9.81) -> float:
+    def static_sag_m(self, gravity: float) -> float:
         return gravity / self.omega_radps**2
 
 
@@ -191,13 +196,13 @@ class Profile:
     name: str
     path: Path
     dbc_path: Path
+    boom: BoomCalibration
+    torque: TorqueCalibration
+    robot: RobotParams
+    leg: LegModel
     description: str = ""
     bus: BusConfig = field(default_factory=BusConfig)
-    boom: BoomCalibration = field(default_factory=BoomCalibration)
     motors: Mapping[str, MotorCalibration] = field(default_factory=dict)
-    torque: TorqueCalibration = field(default_factory=TorqueCalibration)
-    robot: RobotParams = field(default_factory=RobotParams)
-    leg: LegModel = field(default_factory=LegModel)
     gains: Mapping[str, GainSpec] = field(default_factory=dict)
     hash: str = ""
     toml_bytes: bytes = field(default=b"", repr=False)  # exactly what was hashed and parsed
@@ -305,8 +310,8 @@ def _parse(path: Path) -> Profile:
         telemetry_rate_hz=r.num("bus.telemetry_rate_hz", 500.0, lo=1.0, hi=10_000.0),
     )
     boom = BoomCalibration(
-        radius_m=r.num("boom.radius_m", 1.2, lo=0.05, hi=20.0),
-        pivot_height_m=r.num("boom.pivot_height_m", 0.15, lo=-5.0, hi=5.0),
+        radius_m=r.num("boom.radius_m", None, lo=0.05, hi=20.0),
+        pivot_height_m=r.num("boom.pivot_height_m", None, lo=-5.0, hi=5.0),
         yaw_zero_rad=r.num("boom.yaw_zero_rad", 0.0),
         elevation_zero_rad=r.num("boom.elevation_zero_rad", 0.0),
         pitch_zero_rad=r.num("boom.pitch_zero_rad", 0.0),
@@ -345,26 +350,30 @@ def _parse(path: Path) -> Profile:
             raise ProfileError(path, "must be non-decreasing", "torque.torque_nm")
         cur, tq = tuple(cur_t), tuple(tq_t)
     torque = TorqueCalibration(
-        kt_nm_per_a=r.num("torque.kt_nm_per_a", 0.095, lo=1e-4, hi=100.0),
-        motor_stall_nm=r.num("torque.motor_stall_nm", 3.5, lo=1e-3, hi=1000.0),
+        kt_nm_per_a=r.num("torque.kt_nm_per_a", None, lo=1e-4, hi=100.0),
+        motor_stall_nm=r.num("torque.motor_stall_nm", None, lo=1e-3, hi=1000.0),
+        motor_temp_warn_c=r.num("torque.motor_temp_warn_c", 60.0, lo=-50.0, hi=300.0),
+        motor_temp_limit_c=r.num("torque.motor_temp_limit_c", 80.0, lo=-50.0, hi=300.0),
         current_a=cur,
         torque_nm=tq,
     )
-    com = r.num_list("robot.com_offset_m", [0.0, 0.0])
+    if torque.motor_temp_warn_c > torque.motor_temp_limit_c:
+        raise ProfileError(path, "must not exceed motor_temp_limit_c", "torque.motor_temp_warn_c")
+    com = r.num_list("robot.com_offset_m")
     if len(com) != 2:
         raise ProfileError(path, "must be [forward, up] in metres", "robot.com_offset_m")
     robot = RobotParams(
-        body_mass_kg=r.num("robot.body_mass_kg", 2.269, lo=1e-3, hi=1e3, open_lo=True),
-        tail_mass_kg=r.num("robot.tail_mass_kg", 0.150, lo=1e-4, hi=1e3, open_lo=True),
-        leg_length_m=r.num("robot.leg_length_m", 0.105, lo=1e-3, hi=10.0),
-        tail_length_m=r.num("robot.tail_length_m", 0.3, lo=1e-3, hi=10.0),
-        inertia_ratio=r.num("robot.inertia_ratio", 0.758, lo=1e-4, hi=1e4),
+        body_mass_kg=r.num("robot.body_mass_kg", None, lo=1e-3, hi=1e3, open_lo=True),
+        tail_mass_kg=r.num("robot.tail_mass_kg", None, lo=1e-4, hi=1e3, open_lo=True),
+        leg_length_m=r.num("robot.leg_length_m", None, lo=1e-3, hi=10.0),
+        tail_length_m=r.num("robot.tail_length_m", None, lo=1e-3, hi=10.0),
+        inertia_ratio=r.num("robot.inertia_ratio", None, lo=1e-4, hi=1e4),
         com_offset_m=(float(com[0]), float(com[1])),
-        gravity_mps2=r.num("robot.gravity_mps2", 9.81, lo=0.0, hi=100.0),
+        gravity_mps2=r.num("robot.gravity_mps2", None, lo=0.0, hi=100.0),
     )
     leg = LegModel(
-        omega_radps=r.num("leg.omega_radps", 30.0, lo=0.1, hi=1e4),
-        damping_ratio=r.num("leg.damping_ratio", 0.12, lo=0.0, hi=10.0),
+        omega_radps=r.num("leg.omega_radps", None, lo=0.1, hi=1e4),
+        damping_ratio=r.num("leg.damping_ratio", None, lo=0.0, hi=10.0),
     )
     gains = _parse_gains(r)
     r.get("profile.description")
@@ -593,6 +602,14 @@ class _Reader:
         v = self.get(key)
         if v is None and default is not None:
             return default
+        if v is None:
+            section, _, leaf = key.rpartition(".")
+            raise ProfileError(
+                self.path,
+                "required list of numbers is missing",
+                key,
+                fix=f"add {leaf} = [<number>, ...] under [{section}]",
+            )
         if not isinstance(v, list) or not all(
             isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
         ):

@@ -29,6 +29,12 @@ from jerboa_lab.errors import ConfigError
 from jerboa_lab.model.frames import ESTOP_MAGIC, AckStatus, Body, Fault, Mode
 from jerboa_lab.model.profile import MOTORS, Profile
 from jerboa_lab.sim2d.model import Sensors
+from jerboa_lab.templates.controllers import (
+    pitch_control,
+    pump_accel,
+    raibert_td_angle,
+    shape_control,
+)
 
 HEARTBEAT_TIMEOUT_S = 0.5
 TD_COMPRESSION_M = 0.0015
@@ -95,7 +101,10 @@ class Firmware:
         armed: bool = False,
         require_heartbeat: bool = True,
         control_hz: float = 500.0,
+        clamp_gains: bool = True,
     ):
+        """``clamp_gains`` False keeps start gains outside the profile's bounds as given (the
+        stability envelope explores beyond them); GainSet frames are clamped either way."""
         self.profile = profile
         self.body = Body.parse(body)
         self.require_heartbeat = require_heartbeat
@@ -107,7 +116,7 @@ class Firmware:
                 raise ConfigError(f"unknown gain {name!r}; known: {', '.join(profile.gains)}")
             if not math.isfinite(float(value)):
                 raise ConfigError(f"gain {name} must be finite, got {value}")
-            self.gains[name] = spec.clamp(value)[0]
+            self.gains[name] = spec.clamp(value)[0] if clamp_gains else float(value)
         self.pump_xi_correction = False
         """Divide the pump torque by cos(xi) too (see :meth:`_pump_torque`; not the paper's)."""
         self.gains_version = 0
@@ -345,15 +354,17 @@ class Firmware:
         g = self.gains
         k_g, k = g["k_g"], g["k"]
         (m11, m12), (m21, m22) = self._m2
+        # the paper's four controllers (jerboa_lab.templates.controllers), played back unchanged
         if self.mode == _STANCE:
-            x1, x2 = chi, chidot / self._omega
-            gv = g["k_t"] * x2 / (math.sqrt(x1 * x1 + x2 * x2) + g["eps"])
+            gv = float(pump_accel(chi, chidot, self._omega, g["k_t"], g["eps"]))
             tau_t = self._pump_torque(gv, theta1, phi2)
-            a1 = m11 * phi1 + m12 * phi2
-            a1d = m11 * phi1d + m12 * phi2d
             if t - self._t_phase > STANDING_S:  # standing, not hopping: keep the tail up too
-                tau_t -= k_g * (k * (m21 * phi1 + m22 * phi2) + m21 * phi1d + m22 * phi2d)
-            tau_h = k_g * (k * a1 + a1d) if self.pitch_control else 0.0
+                a2, a2d = m21 * phi1 + m22 * phi2, m21 * phi1d + m22 * phi2d
+                tau_t += float(shape_control(a2, a2d, k, k_g))
+            tau_h = 0.0
+            if self.pitch_control:  # tau_h = -g_p(a1, a1dot)
+                a1, a1d = m11 * phi1 + m12 * phi2, m11 * phi1d + m12 * phi2d
+                tau_h = -float(pitch_control(a1, a1d, k, k_g))
             tg["pump_accel_mps2"] = gv
         else:
             beta = self._td_angle(self._flight_speed(phi1, phi1 + phi2, xdot))
@@ -361,7 +372,8 @@ class Firmware:
             since = t - self._t_phase
             if since < SWING_RAMP_S:  # the toe may still touch the ground: swing it gently
                 tau_h *= since / SWING_RAMP_S
-            tau_t = -k_g * (k * (m21 * phi1 + m22 * phi2) + m21 * phi1d + m22 * phi2d)
+            a2, a2d = m21 * phi1 + m22 * phi2, m21 * phi1d + m22 * phi2d
+            tau_t = float(shape_control(a2, a2d, k, k_g))
             tg["td_angle_rad"] = beta
             tg["pump_accel_mps2"] = 0.0
         lim = self._stall
@@ -442,7 +454,7 @@ class Firmware:
     def _td_angle(self, xdot: float) -> float:
         """Raibert stepping: beta = xdot T_s / (2 rho_l) + k_p (xdot - xdot*), plus any leap."""
         g = self.gains
-        beta = xdot * g["t_s"] / (2.0 * self._rho_l) + g["k_p"] * (xdot - g["xdot_star"])
+        beta = float(raibert_td_angle(xdot, g["t_s"], self._rho_l, g["k_p"], g["xdot_star"]))
         if g["leap"] > 0.0:
             direction = 1.0 if (g["xdot_star"] if abs(xdot) < 0.05 else xdot) >= 0 else -1.0
             beta += direction * g["leap"]

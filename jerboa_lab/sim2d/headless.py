@@ -93,6 +93,7 @@ class SimLoop:
         require_heartbeat: bool = False,
         quantise: bool = True,
         noise: SensorNoise | None = None,
+        clamp_gains: bool = True,
         **param_overrides: Any,
     ):
         self.profile = load_profile(profile)
@@ -106,6 +107,7 @@ class SimLoop:
             armed=armed,
             require_heartbeat=require_heartbeat,
             control_hz=self.params.control_hz,
+            clamp_gains=clamp_gains,
         )
         self.seed = seed
         self.dt = 1.0 / self.params.control_hz
@@ -287,6 +289,8 @@ def simulate(
     progress: bool = False,
     label: str = "",
     noise: SensorNoise | None = None,
+    armed: bool = True,
+    clamp_gains: bool = True,
     **param_overrides: Any,
 ) -> SimRun:
     """Run the robot headless for ``duration_s`` or until ``n_strides`` complete strides.
@@ -299,6 +303,8 @@ def simulate(
     firmware reads; ``run.sensors`` then holds those noisy values and
     ``run.extra["sensor_noise_applied"]`` is True, so the frames made from the run
     (``TickBlock.from_simrun``) carry the same samples instead of adding noise again.
+    ``clamp_gains`` False runs start ``gains`` outside the profile's bounds as given (the
+    stability envelope's experiments; a GainSet is clamped either way).
     """
     if duration_s is None and n_strides is None:
         raise ConfigError("give duration_s or n_strides")
@@ -309,10 +315,19 @@ def simulate(
         start = HopperSim(params, seed=seed, profile=prof).default_initial()
         g0 = prof.default_gains() | dict(gains or {})
         if "x" not in params.locks:
-            start.xdot = float(prof.gains["xdot_star"].clamp(g0["xdot_star"])[0])
+            spec = prof.gains["xdot_star"]
+            start.xdot = float(spec.clamp(g0["xdot_star"])[0] if clamp_gains else g0["xdot_star"])
         initial = start
     loop = SimLoop(
-        prof, bod, gains=gains, seed=seed, initial=initial, noise=noise, **param_overrides
+        prof,
+        bod,
+        gains=gains,
+        seed=seed,
+        initial=initial,
+        noise=noise,
+        armed=armed,  # False: the firmware idles (no torque), as before the lab's Arm frame
+        clamp_gains=clamp_gains,
+        **param_overrides,
     )
     gains0 = dict(loop.firmware.gains)
     sched = _schedule(gain_schedule, leap_at, leap_rad, prof)

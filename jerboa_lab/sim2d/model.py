@@ -3,7 +3,10 @@
 Rigid bodies: the chassis (mass, inertia, CoM offset from the hip), a tail point mass on a revolute
 joint at the hip, a light thigh rotating about the hip and a light toe on a prismatic shank (pymunk
 groove joint, hard stops at both ends) with a spring and a real damper in parallel. The toe is a
-small non-rotating circle that sticks to the ground by friction. The three bodies of the paper are
+small non-rotating circle that sticks to the ground by friction. The hip (a circle of
+``hip_radius_m``) and the tail's end (a circle of ``tail_tip_radius_m``) collide with the ground
+too, so a robot that falls, or is disarmed, collapses onto the ground and lies there instead of
+sinking through it; the robot's own parts do not collide with each other. The three bodies of the paper are
 made by adding real constraints (``vertical``: theta1, x and phi1 locked; ``point-mass``: phi1
 locked; ``planar``: all free). The boom is a planar constraint only: x is the arc length along the
 boom path and the boom's own mass is ignored.
@@ -188,13 +191,23 @@ class HopperSim:
         toe_shape.friction = p.friction
         toe_shape.elasticity = 0.0
         toe_shape.collision_type = _TOE
+        robot = pymunk.ShapeFilter(group=1)  # the robot's parts never collide with each other
+        hip_shape = pymunk.Circle(self.chassis, p.hip_radius_m, (0.0, 0.0))
+        tip_shape = pymunk.Circle(self.tail, p.tail_tip_radius_m, (-p.tail_length_m, 0.0))
+        for sh in (toe_shape, hip_shape, tip_shape):
+            sh.filter = robot
+        for sh in (hip_shape, tip_shape):
+            sh.friction = 0.6
+            sh.elasticity = 0.0
         ground = pymunk.Segment(
             space.static_body, (-1e6, -p.toe_radius_m), (1e6, -p.toe_radius_m), 0.0
         )
         ground.friction = 1.0
         ground.elasticity = 0.0
         ground.collision_type = _GROUND
-        space.add(self.chassis, self.thigh, self.toe, self.tail, toe_shape, ground)
+        space.add(
+            self.chassis, self.thigh, self.toe, self.tail, toe_shape, hip_shape, tip_shape, ground
+        )
 
         joints: list[pymunk.Constraint] = [
             pymunk.PivotJoint(self.chassis, self.thigh, (0.0, 0.0), (0.0, 0.0)),

@@ -1,8 +1,9 @@
 """Physical parameters of the simulated Jerboa (SI units, radians).
 
-Defaults are the paper's robot (2.419 kg in all, 150 g tail at 0.3 m, 0.105 m leg) and the
-profile's leg model (omega = 30 rad/s, damping ratio 0.12). Values the paper does not give (body
-inertia, CoM position, leg and toe masses, rotor inertia) are documented choices; see docs/sim2d.md.
+The robot's constants (masses, lengths, inertia ratio, leg model, motor stall, boom geometry) come
+from the robot profile only, through :meth:`SimParams.from_profile`: they have no code defaults
+here. The fields with defaults are the simulator's own documented choices, values the paper does
+not give (leg and toe masses, rotor inertias, physics rate, friction); see docs/sim2d.md.
 """
 
 from __future__ import annotations
@@ -25,34 +26,41 @@ class SimParams:
     Masses: ``body_mass_kg`` is everything but the tail (leg and toe included, as in the paper's
     m_b); the simulator splits off ``leg_mass_kg`` (thigh, at the hip) and ``toe_mass_kg``.
     ``body_inertia_kgm2`` is the chassis inertia about its own CoM; ``com_offset_m`` is that CoM
-    relative to the hip in the body frame (forward, up), aft negative.
+    relative to the hip in the body frame (forward, up), aft negative. Build it with
+    :meth:`from_profile`; the fields without defaults are the profile's.
     """
 
-    body: Body = Body.PLANAR
-    body_mass_kg: float = 2.269
-    tail_mass_kg: float = 0.150
-    leg_length_m: float = 0.105
-    tail_length_m: float = 0.3
-    body_inertia_kgm2: float = 0.758 * 0.150 * 0.3**2
-    com_offset_m: tuple[float, float] = (0.0, 0.0)
-    leg_omega_radps: float = 30.0
-    leg_damping_ratio: float = 0.12
-    motor_stall_nm: float = 3.5
+    # from the profile (no defaults: one home for the robot's constants)
+    body: Body
+    body_mass_kg: float
+    tail_mass_kg: float
+    leg_length_m: float
+    tail_length_m: float
+    body_inertia_kgm2: float
+    com_offset_m: tuple[float, float]
+    leg_omega_radps: float
+    leg_damping_ratio: float
+    motor_stall_nm: float
+    gravity_mps2: float
+    boom_radius_m: float
+    boom_pivot_height_m: float
+    leg_reference_mass_kg: float
+    """The mass the leg model's omega and damping ratio refer to (the profile robot's total mass):
+    the spring and damper are parts of the leg and do not change when, say, the tail does."""
+    # the simulator's own choices (the paper does not give them; docs/sim2d.md)
     physics_hz: float = 2000.0
     control_hz: float = 500.0
     friction: float = 1.0
-    gravity_mps2: float = 9.81
     toe_mass_kg: float = 0.010
     toe_radius_m: float = 0.004
     leg_mass_kg: float = 0.040
     leg_inertia_kgm2: float = 4.0e-4
     tail_own_inertia_kgm2: float = 5.0e-5
     leg_min_length_m: float = 0.04
-    boom_radius_m: float = 1.2
-    boom_pivot_height_m: float = 0.15
-    leg_reference_mass_kg: float = 2.419
-    """The mass the leg model's omega and damping ratio refer to (the profile robot's total mass):
-    the spring and damper are parts of the leg and do not change when, say, the tail does."""
+    hip_radius_m: float = 0.03
+    """The hip's collision circle (motor housings): what a fallen robot lies on."""
+    tail_tip_radius_m: float = 0.004
+    """The tail end's collision circle."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "body", Body.parse(self.body))
@@ -73,6 +81,8 @@ class SimParams:
             "leg_inertia_kgm2",
             "tail_own_inertia_kgm2",
             "leg_min_length_m",
+            "hip_radius_m",
+            "tail_tip_radius_m",
             "boom_radius_m",
             "leg_reference_mass_kg",
         ]
@@ -93,6 +103,8 @@ class SimParams:
             raise ConfigError("leg and toe masses must be small against body_mass_kg")
         if not self.leg_min_length_m < self.leg_length_m:
             raise ConfigError("leg_min_length_m must be shorter than leg_length_m")
+        if not self.hip_radius_m + self.toe_radius_m < self.leg_min_length_m:
+            raise ConfigError("hip_radius_m + toe_radius_m must be below leg_min_length_m")
 
     # ------------------------------------------------------------------------------ derived
 

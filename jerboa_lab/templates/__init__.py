@@ -6,12 +6,20 @@ emulated firmware, the analysis, the report and the UI alike:
 - :mod:`~jerboa_lab.templates.vertical`: spring-mass-damper with the tail pump, kappa, limit cycle;
 - :mod:`~jerboa_lab.templates.foreaft`: modified BHop with Raibert stepping, w = h_w(v);
 - :mod:`~jerboa_lab.templates.hir`: hybrid inertial reorientation (pitch and shape);
-- :mod:`~jerboa_lab.templates.controllers`: the controllers of Table II as pure functions.
+- :mod:`~jerboa_lab.templates.controllers`: the controllers of Table II as pure functions;
+- :mod:`~jerboa_lab.templates.composition`: the predictions of what the app measures, corrected
+  where the robot departs from the templates (loaded vertical, Prop. 6's w map, exact HIR;
+  docs/fidelity.md).
 
 Every constant comes from the robot profile (``from_profile``); nothing here has a default robot.
 """
 
 from jerboa_lab.templates.base import TemplateError, profile_and_gains
+from jerboa_lab.templates.composition import (
+    LoadedVertical,
+    hir_contraction,
+    slip_w_jacobian,
+)
 from jerboa_lab.templates.foreaft import ForeAftTemplate, kappa_of_w2
 from jerboa_lab.templates.hir import (
     HirRun,
@@ -36,11 +44,13 @@ __all__ = [
     "HirRun",
     "J",
     "LimitCycle",
+    "LoadedVertical",
     "StanceResult",
     "TemplateError",
     "VerticalRun",
     "VerticalTemplate",
     "chi_phase",
+    "hir_contraction",
     "hir_k_bound",
     "hir_return_map",
     "hir_stride_eigenvalues",
@@ -52,4 +62,5 @@ __all__ = [
     "rotate",
     "rotation",
     "simulate_hir",
+    "slip_w_jacobian",
 ]

@@ -39,6 +39,10 @@ class LabApp:
         self._stop = threading.Event()
         self._refresh_period = 1.0 / refresh_hz
         self._connect_hooks: list[Callable[[Any], None]] = []
+        # The dashboard's alarm lines (set by Dashboard), repeated beside each E-STOP.
+        self.alarms: Callable[[], list[str]] = lambda: []
+        # Warnings about a gain set (the envelope check), shown in each Gains panel; None = none.
+        self.gain_warnings: Callable[[Any], list[str]] | None = None
         web.viser.on_client_connect(self._on_connect)
         web.viser.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._loop, name="jerboa-panels", daemon=True)
@@ -54,7 +58,13 @@ class LabApp:
             return  # foreign origin: the guard is closing it; build nothing
         if self.control is not None:
             ctl = ClientControls(
-                client, self.control, self.profile, origin_ok=True, status=self.status
+                client,
+                self.control,
+                self.profile,
+                origin_ok=True,
+                status=self.status,
+                gain_warnings=self.gain_warnings,
+                alarms=lambda: self.alarms(),
             )
             with self._lock:
                 self.sessions[client.client_id] = ctl

@@ -50,6 +50,7 @@ class Entry:
     tail_mass_kg: float = math.nan
     gains: dict[str, float] = field(default_factory=dict)
     source: str = "file"  # or "sim"
+    events: str = "kinematic"  # what defined TD/LO: the kinematics (as the CLI) or the robot
 
 
 def entry_from_telemetry(
@@ -60,11 +61,17 @@ def entry_from_telemetry(
     body: str | None = None,
     tail_mass_kg: float | None = None,
     source: str = "file",
+    events: str = "kinematic",
 ) -> Entry:
-    """Analyse a telemetry table into an entry (labels from the session metadata if not given)."""
-    from jerboa_lab.webui.template_panel import analyse
+    """Analyse a telemetry table into an entry (labels from the session metadata if not given).
 
-    r = analyse(tel, profile)
+    ``events`` is the CLI's default, the kinematic events (toe height, leg force), so Compare
+    and ``jerboa-lab strides`` give the same kappa; "robot" uses the robot's reported mode.
+    """
+    from jerboa_lab.analysis.strides import analyze
+    from jerboa_lab.webui.template_panel import gains_in_force
+
+    sa = analyze(tel, profile, events=events)
     extra = getattr(tel.meta, "extra", {}) or {}
     if body is None:
         body = str(extra.get("body") or _body_from_column(tel))
@@ -73,7 +80,8 @@ def entry_from_telemetry(
             tail_mass_kg = float(extra.get("tail_mass_kg", profile.robot.tail_mass_kg))
         except (TypeError, ValueError):
             tail_mass_kg = profile.robot.tail_mass_kg
-    return Entry(label, tel, r.table, r.series, r.td_t, body, tail_mass_kg, r.gains, source)
+    return Entry(label, tel, sa.table, sa.series, np.asarray(sa.events.td["t"]), body,
+                 tail_mass_kg, gains_in_force(tel, profile), source, events)  # fmt: skip
 
 
 def _body_from_column(tel: Any) -> str:
@@ -184,9 +192,10 @@ def composition(
 def _prediction(
     entries: Sequence[Entry], picks: list, grid: np.ndarray, stance: float, profile: Profile
 ) -> dict[str, np.ndarray]:
-    """Template predictions: the vertical template's stance from the mean TD rate, a linear leg
-    sweep through stance (θ̈1 ≈ 0), and the attitude targets a = 0."""
-    from jerboa_lab.templates import VerticalTemplate
+    """Template predictions: the loaded vertical template's stance (gravity, damper, force-zero
+    liftoff; docs/fidelity.md) from the mean TD rate, a linear leg sweep through stance
+    (θ̈1 ≈ 0), and the attitude targets a = 0."""
+    from jerboa_lab.templates.composition import LoadedVertical
 
     e0 = entries[0]
     pred: dict[str, np.ndarray] = {"a1": np.zeros_like(grid), "a2": np.zeros_like(grid)}
@@ -194,7 +203,7 @@ def _prediction(
     chidot = float(-np.nanmean(w_rad))
     chi = np.full_like(grid, np.nan)
     try:
-        vt = VerticalTemplate.from_profile(profile, e0.gains)
+        vt = LoadedVertical.from_profile(profile, e0.gains)
         sr = vt.stance(chidot, n_samples=200)
         inside = grid <= sr.t_s[-1]
         chi[inside] = np.interp(grid[inside], sr.t_s, sr.chi_m)
@@ -242,16 +251,17 @@ def composition_figure(comps: Mapping[str, GroupComposition]) -> np.ndarray:
 
 
 def summary_markdown(groups: Mapping[str, Sequence[Entry]]) -> str:
-    """One row per group: entries, valid strides, apex, κ, speed, stance and flight times."""
+    """One row per group: entries, valid strides, apex, κ, speed, stance and flight times, and
+    the event source the strides were cut with."""
     head = (
-        "| group | files | strides | apex z (m) | κ | speed (m/s) | stance (s) | flight (s) |\n"
-        "|---|---|---|---|---|---|---|---|"
+        "| group | files | strides | apex z (m) | κ | speed (m/s) | stance (s) | flight (s) "
+        "| events |\n|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for label, entries in groups.items():
         tabs = [e.table[e.table["valid"].astype(bool)] for e in entries if e.table is not None]
         if not tabs:
-            rows.append(f"| {label} | {len(entries)} | 0 | | | | | |")
+            rows.append(f"| {label} | {len(entries)} | 0 | | | | | | |")
             continue
         import pandas as pd
 
@@ -263,9 +273,33 @@ def summary_markdown(groups: Mapping[str, Sequence[Entry]]) -> str:
 
         rows.append(
             f"| {label} | {len(entries)} | {len(t)} | {ms('apex_z')} | {ms('kappa')} | "
-            f"{ms('speed_mean', '{:.2f}')} | {ms('stance_s')} | {ms('flight_s')} |"
+            f"{ms('speed_mean', '{:.2f}')} | {ms('stance_s')} | {ms('flight_s')} | "
+            f"{'+'.join(sorted({e.events for e in entries}))} |"
         )
     return "\n".join(rows)
+
+
+def verdicts_markdown(groups: Mapping[str, Sequence[Entry]], profile: Profile,
+                      n_boot: int = 300) -> str:  # fmt: skip
+    """The CLI's verdict table (jerboa_lab.analysis.returnmaps) for the groups, as markdown:
+    measured eigenvalues and interval, the template's prediction and whether it agrees. The
+    full model (the simulator's own return map) is the CLI's (``strides --full-model``)."""
+    import pandas as pd
+
+    from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
+
+    tabs = []
+    for label, entries in groups.items():
+        for e in entries:
+            if e.table is not None and len(e.table):
+                t = e.table.copy()
+                t["file"], t["group"] = e.label, label
+                tabs.append(t)
+    if not tabs:
+        return ""
+    maps = template_return_maps(pd.concat(tabs, ignore_index=True), group_by="group",
+                                profile=profile, n_boot=n_boot)  # fmt: skip
+    return "```\n" + format_verdicts(maps) + "\n```"
 
 
 # ------------------------------------------------------------------------------ simulation
@@ -425,7 +459,9 @@ class CompareView:
                         spec.default,
                         min=spec.min,
                         max=spec.max,
-                        step=(spec.max - spec.min) / 100,
+                        # a fixed gain (min == max) is shown, not editable
+                        step=(spec.max - spec.min) / 100 or max(abs(spec.default) / 100, 1e-6),
+                        disabled=spec.max <= spec.min,
                     )
                     for g, spec in profile.gains.items()
                     if g != "leap"
@@ -512,7 +548,9 @@ class CompareView:
         from jerboa_lab.webui.render import render
 
         self.figure.image = render(composition_figure, comps)
-        self.summary_md.content = summary_markdown(groups)
+        self.summary_md.content = (
+            summary_markdown(groups) + "\n\n" + verdicts_markdown(groups, self.profile)
+        )
         self.status_md.content = f"{len(entries)} runs in {len(groups)} groups: " + ", ".join(
             groups
         )

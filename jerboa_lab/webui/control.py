@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import hmac
 import math
+import re
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -35,6 +36,7 @@ import numpy as np
 from jerboa_lab.errors import SafetyError
 from jerboa_lab.model.frames import ESTOP_MAGIC, AckStatus
 from jerboa_lab.model.profile import Profile
+from jerboa_lab.webui.security import RefusalBursts
 
 ACK_TIMEOUT_S = 0.2
 HEARTBEAT_HZ = 10.0
@@ -107,6 +109,27 @@ def tokens_equal(presented: str | None, expected: str) -> bool:
     return hmac.compare_digest(presented.encode("utf-8"), expected.encode("utf-8"))
 
 
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.I)
+
+
+def parse_number(value: Any) -> float | None:
+    """A gain value as typed (text) or sent (a number) -> float, or None if it is not a number.
+
+    Text must be a plain decimal number (``12``, ``-0.5``, ``1e-3``; surrounding blanks allowed):
+    Python's ``float`` would also take ``1_2`` as 12, a typo this must not turn into a value.
+    ``nan``/``inf`` parse (as non-finite, refused by the bound check with that reason); booleans,
+    empty text and anything else are not numbers.
+    """
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int | float | np.floating | np.integer):
+        return float(value)
+    if isinstance(value, str):
+        text = value.strip()
+        return float(text) if _NUMBER.fullmatch(text) else None
+    return None
+
+
 def _scalars(v: Any) -> list[float]:
     return [float(x) for x in np.atleast_1d(np.asarray(v, dtype=np.float64))]
 
@@ -146,6 +169,8 @@ class ControlPath:
         self._armed_intent = False
         self._estop_latched = False
         self._listeners: list[Callable[[str, dict[str, Any]], None]] = []
+        # refused attempts are counted; each burst of them is one "refused" event (security.py)
+        self.refusals = RefusalBursts()
         self.frames_sent: dict[str, int] = {}
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
@@ -163,6 +188,8 @@ class ControlPath:
 
     def close(self) -> None:
         self._stop.set()
+        for rec in self.refusals.flush():
+            self._emit("refused", rec)
         if self._ticker is not None:
             self._ticker.join(timeout=1.0)
             self._ticker = None
@@ -196,10 +223,10 @@ class ControlPath:
 
     def _require(self, caller: Caller, action: str) -> None:
         if not caller.origin_ok:
-            self._emit("refused", {"action": action, "client": caller.client_id, "why": "origin"})
+            self._refusal(action, "origin", caller)
             raise SafetyError(f"{action} refused: connection from a foreign origin")
         if not tokens_equal(caller.token, self._token):
-            self._emit("refused", {"action": action, "client": caller.client_id, "why": "token"})
+            self._refusal(action, "token", caller)
             raise SafetyError(f"{action} refused: enter the control token printed in the terminal")
 
     def validate(self, name: str, value: Any) -> float:
@@ -207,9 +234,8 @@ class ControlPath:
         spec = self._profile.gains.get(name)
         if spec is None:
             raise SafetyError(f"unknown gain {name!r}")
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
+        v = parse_number(value)
+        if v is None:
             raise SafetyError(f"{name}: {value!r} is not a number") from None
         if not math.isfinite(v):
             raise SafetyError(f"{name}: {v} is not finite")
@@ -221,7 +247,7 @@ class ControlPath:
     def estop(self, caller: Caller, reason: int = ESTOP_REASON_OPERATOR) -> None:
         """Latch the e-stop: EStop now and at 10 Hz until released. Needs no token."""
         if not caller.origin_ok:
-            self._emit("refused", {"action": "estop", "client": caller.client_id, "why": "origin"})
+            self._refusal("estop", "origin", caller)
             raise SafetyError("estop refused: connection from a foreign origin")
         with self._lock:
             self._estop_latched = True
@@ -328,10 +354,8 @@ class ControlPath:
         )
 
     def _refused(self, name: str, value: Any, why: str) -> GainResult:
-        try:
-            req = float(value)
-        except (TypeError, ValueError):
-            req = math.nan
+        req = parse_number(value)
+        req = math.nan if req is None else req
         with self._lock:
             in_force = self._confirmed.get(name)
         return GainResult(name, req, Outcome.REFUSED, in_force, why, None)
@@ -383,8 +407,14 @@ class ControlPath:
                     self._send_heartbeat()
             except Exception as e:  # a failing bus must not kill the ticker
                 self._emit("bus_error", {"error": str(e)})
+            for rec in self.refusals.ended():
+                self._emit("refused", rec)
             next_t += self._period_s
             self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _refusal(self, action: str, why: str, caller: Caller) -> None:
+        for rec in self.refusals.note(action, why, caller.client_id):
+            self._emit("refused", rec)
 
     def _emit(self, kind: str, payload: dict[str, Any]) -> None:
         payload = {"t_unix": time.time(), **payload}

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from jerboa_lab.model.profile import Profile
-from jerboa_lab.webui import sagittal, views
+from jerboa_lab.webui import sagittal, template_panel, views
 from jerboa_lab.webui.app import LabApp
 
 log = logging.getLogger(__name__)
@@ -81,6 +81,23 @@ PLOTS: dict[str, tuple[str, list[tuple[str, dict]]]] = {
 }
 
 
+def alarm_banner_html(lines: list[str]) -> str:
+    """The alarm banner: fixed at the top of the window (over every tab), empty when all is
+    well. Plain HTML (no markdown pipeline): it can change on every page update."""
+    import html
+
+    if not lines:
+        return '<div id="jerboa-alarm" data-alarms="0"></div>'
+    items = "".join(f"<div>⚠ {html.escape(s)}</div>" for s in lines)
+    return (
+        f'<div id="jerboa-alarm" role="alert" data-alarms="{len(lines)}" '
+        'style="position:fixed;top:0;left:50%;transform:translateX(-50%);z-index:9999;'
+        "max-width:70vw;background:#b00000;color:#fff;font:600 15px/1.35 sans-serif;"
+        'padding:6px 14px;border-radius:0 0 6px 6px;box-shadow:0 2px 8px rgba(0,0,0,.4)">'
+        f"{items}</div>"
+    )
+
+
 def _clock_html(text: str) -> str:
     return f'<div style="font-size:12px;color:#555;padding:0 12px 8px">{text}</div>'
 
@@ -117,6 +134,9 @@ class Dashboard:
         self.last_gain_change_t: float | None = None  # telemetry seconds of the last change
         self.trial: dict[str, Any] | None = None
         self.events: list[tuple[str, dict[str, Any]]] = []
+        self.session_strides = template_panel.SessionStrides()
+        self.alarm_lines: list[str] = []
+        self._stats: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_health = 0.0
@@ -125,6 +145,7 @@ class Dashboard:
         self._fresh = threading.Event()  # set by the feed's batch tap: new frames are in
         self._tapped = False
         self._build()
+        app.alarms = self.current_alarms
         if app.control is not None:  # markers need a token, and a live session to mark
             app.on_trusted_client(self._build_client_markers)
             app.control.on_event(self._on_control_event)
@@ -141,6 +162,8 @@ class Dashboard:
         # (The environment map stays: without it the lit meshes render black.)
         scene.configure_default_lights(True, cast_shadow=False)
         self._scene(scene)
+        # The alarm banner: pinned to the top of the window, over every tab and panel.
+        self.alarm_html = gui.add_html("", order=-100.0)
         panel = gui.add_panel()
         with panel.add_tab("Live"):
             self.stale_md = gui.add_markdown("*waiting for data…*")
@@ -280,10 +303,11 @@ class Dashboard:
 
     def _on_control_event(self, kind: str, payload: dict[str, Any]) -> None:
         if kind == "gain" and payload.get("outcome") in ("applied", "clamped"):
-            tel = self.feed.telemetry_window(0.05)
+            # On the telemetry clock: the newest sample when the robot confirmed the change
+            # (not wall time minus t0, which a robot clock or a lagging source would offset).
+            tel = self.feed.telemetry_window(0.5)
             if len(tel):
-                t0 = tel.meta.t0_unix
-                self.last_gain_change_t = float(payload["t_unix"] - t0)
+                self.last_gain_change_t = float(tel.t[-1])
         if kind in ("gain", "refused", "estop", "estop_release", "arm", "disarm"):
             self.mark(f"control_{kind}", payload)
 
@@ -393,14 +417,39 @@ class Dashboard:
                 self._stale = stale
                 age = "" if newest is None else f" for {now - newest:.1f} s"
                 self.stale_md.content = f"### ⚠ STALE — no data{age}" if stale else "**live**"
+            self._update_alarms(tel if len(tel) else final, now)
         if redraw:
             srv.flush()  # send the batch now, not at the end of viser's 16 ms send window
         if now - self._last_health >= 0.5:
             self._last_health = now
             stats = self.feed.stats() if hasattr(self.feed, "stats") else None
+            self._stats = stats
             self.health_md.content = views.health_markdown(stats, final, self.profile, now)
         if self.overlay is not None and len(final):
             self.overlay.submit(final)
+
+    def current_alarms(self) -> list[str]:
+        """The alarm lines now (for the control panels beside the E-STOP)."""
+        return list(self.alarm_lines)
+
+    def _update_alarms(self, tel: Any, now: float) -> None:
+        control = self.app.control
+        lines = views.alarms(
+            tel,
+            self.profile,
+            now=now,
+            stats=self._stats,
+            estop_latched=bool(control is not None and control.estop_latched),
+            expect_data=control is not None or self._plotted_t is not None,
+            last_seen_unix=self._plotted_t,
+        )
+        if lines == self.alarm_lines and self._alarm_shown:
+            return
+        self.alarm_lines = lines
+        self._alarm_shown = True
+        self.alarm_html.content = alarm_banner_html(lines)
+
+    _alarm_shown = False
 
     def _update_scene(self, tel: Any, stale: bool) -> None:
         row = views.last_row(tel)
@@ -471,8 +520,6 @@ class Dashboard:
         tel = self.feed.telemetry_window(self.analysis_window_s)
         if len(tel) < 200:
             return
-        from jerboa_lab.webui import template_panel
-
         try:
             result = template_panel.analyse(tel, self.profile)
         except Exception as e:  # too little data, a fall... the panel says so, the page lives on
@@ -481,14 +528,18 @@ class Dashboard:
         from jerboa_lab.webui.render import render
 
         self.template_img.image = render(template_panel.figure, result)
-        table = result.table
+        # stride numbers of the session (from its first touchdown), not of this window
+        table = self.session_strides.update(result.table, float(tel.t[0]))
         self.strides_md.content = "**Last strides**\n\n" + views.stride_table_markdown(table)
         xdot_star = result.gains.get("xdot_star")
+        t_change = self.last_gain_change_t
+        if t_change is None:  # no change made here (a replay): the robot's reported gains
+            t_change = views.last_gain_change_t(table)
         self.tuning_md.content = "**Before / after the last gain change**\n\n" + views.before_after(
-            table, self.last_gain_change_t, xdot_star
+            table, t_change, xdot_star
         )
         if self.overlay is not None:
-            err = self.overlay.errors(table)
+            err = self.overlay.errors(result.table)
             if err is not None and len(err["stride"]):
                 self.pred_plot.data = (
                     err["stride"],

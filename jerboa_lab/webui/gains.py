@@ -8,6 +8,7 @@ with this connection's :class:`Caller`; the ``disabled`` flags are only a hint t
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import threading
@@ -18,7 +19,14 @@ from typing import Any
 from jerboa_lab.errors import SafetyError
 from jerboa_lab.model.frames import Mode
 from jerboa_lab.model.profile import GainSpec, Profile
-from jerboa_lab.webui.control import Caller, ControlPath, GainResult, Outcome, tokens_equal
+from jerboa_lab.webui.control import (
+    Caller,
+    ControlPath,
+    GainResult,
+    Outcome,
+    parse_number,
+    tokens_equal,
+)
 
 ESTOP_LABEL = "E-STOP"
 KILL_SWITCH_NOTE = (
@@ -41,6 +49,39 @@ def _step(spec: GainSpec) -> float:
     return float(f"{span / 1000:.1g}") if span > 0 else 0.001
 
 
+def estop_pin_css(button_id: str) -> str:
+    """A style pinning the E-STOP button (viser renders it as ``<button id=uuid>``) to the
+    bottom-right corner of the viewport, above everything, at every width."""
+    sel = f'button[id="{html.escape(button_id)}"]'
+    return (
+        f"<style>{sel}{{position:fixed;right:16px;bottom:16px;width:180px !important;"
+        "height:56px !important;z-index:10000;font-size:20px;font-weight:700;"
+        "box-shadow:0 2px 8px rgba(0,0,0,.45);border:3px solid #ffd400}}</style>"
+        '<div style="font-size:11px;color:#666;padding:0 12px">the red E-STOP stays pinned '
+        "to the bottom-right corner of the window</div>"
+    )
+
+
+def _check_html(verdict: tuple[bool, str], extra: str | None = None, verb: str = "Apply") -> str:
+    """The line beside a gain entry: what Apply would send, or why it would send nothing."""
+    ok, why = verdict
+    if ok:
+        body = f"{verb} sends {html.escape(why)}"
+        colour = "#2b6a2b"
+    else:
+        body = f"✗ not sent: {html.escape(why)}"
+        colour = "#b00000"
+    tail = f"<br>{html.escape(extra)}" if extra else ""
+    return (
+        f'<div class="gain-check" style="font-size:12px;color:{colour};padding:0 12px 4px">'
+        f"{body}{tail}</div>"
+    )
+
+
+def _verb(name: str) -> str:
+    return "Leap" if name == "leap" else "Apply"
+
+
 def mode_text(mode: int | None, armed: int | None) -> str:
     """Robot status line from telemetry (mode and armed flag)."""
     if mode is None or mode < 0:
@@ -48,6 +89,29 @@ def mode_text(mode: int | None, armed: int | None) -> str:
     m = _MODE_TEXT.get(Mode(mode), str(mode)) if mode in Mode._value2member_map_ else str(mode)
     arm = {1: "armed", 0: "disarmed"}.get(int(armed) if armed is not None else -1, "?")
     return f"Robot: {m} · {arm}"
+
+
+def button_states(
+    *, unlocked: bool, latched: bool, armed_intent: bool, mode: int | None, armed: int | None
+) -> dict[str, bool]:
+    """Which controls can succeed now (True = enabled). Only a hint: the server still checks.
+
+    Arm needs the e-stop released and a robot that is not armed; Disarm a robot that is armed
+    (or an arm intent: the heartbeat is running); Release a latched e-stop; Apply and Leap an
+    armed robot (the firmware rejects gains while disarmed or e-stopped) and no latched e-stop.
+    Without telemetry the robot's state is unknown and Arm/Disarm/Apply stay enabled (the
+    robot's answer says what happened). Everything but the E-STOP needs the token.
+    """
+    known = mode is not None and mode >= 0 and armed is not None
+    robot_armed = known and int(armed) == 1 and mode not in (Mode.FAULT, Mode.ESTOPPED)
+    return {
+        "arm": unlocked and not latched and not (known and robot_armed),
+        "disarm": unlocked and (armed_intent or not known or robot_armed),
+        "release": unlocked and latched,
+        "gains": unlocked and not latched and (not known or robot_armed),
+        "entries": unlocked,
+        "presets": unlocked,
+    }
 
 
 def save_preset(path: str | Path, gains: Mapping[str, float], profile: Profile) -> Path:
@@ -78,8 +142,15 @@ class ClientControls:
         *,
         origin_ok: bool,
         status: Callable[[], tuple[int | None, int | None]],
+        gain_warnings: Callable[[Mapping[str, float]], list[str]] | None = None,
+        alarms: Callable[[], list[str]] | None = None,
     ) -> None:
+        """``gain_warnings(gains)``: warnings about a gain set (the envelope check), shown under
+        the Gains heading for the gains in force overlaid with the entries that may be sent;
+        ``alarms()``: the dashboard's alarm lines, repeated beside the E-STOP."""
         self.client = client
+        self.gain_warnings = gain_warnings
+        self._alarms = alarms
         self.control = control
         self.profile = profile
         self.origin_ok = origin_ok
@@ -109,6 +180,8 @@ class ClientControls:
             hint="Sends EStop at 10 Hz until released",
         )
         self.estop_button.on_click(lambda _e: self._estop())
+        # Pinned to the viewport: the panel scrolls with the gain list, the E-STOP must not.
+        gui.add_html(estop_pin_css(self.estop_button._impl.uuid), order=0.05)
         self.status_md = gui.add_markdown("Robot: *no data*", order=0.1)
         gui.add_markdown(KILL_SWITCH_NOTE, order=0.2)
         with gui.add_folder("Control", order=1.0):
@@ -125,9 +198,12 @@ class ClientControls:
             self.message_md = gui.add_markdown("")
         self.sliders: dict[str, Any] = {}
         self.numbers: dict[str, Any] = {}
+        self.checks: dict[str, Any] = {}
         self.applies: dict[str, Any] = {}
         self.in_force_md: dict[str, Any] = {}
         with gui.add_folder("Gains", order=2.0):
+            # envelope warnings about the gains (``gain_warnings``): empty while none
+            self.warnings_md = gui.add_markdown("")
             for name, spec in self.profile.gains.items():
                 self._add_gain(gui, name, spec)
             self.leap_button = gui.add_button("Leap (next stride)", color="orange", disabled=True)
@@ -137,6 +213,8 @@ class ClientControls:
             self.save_button.on_click(lambda _e: self._save_preset())
             self.load_button = gui.add_button("Load preset", disabled=True)
             self.load_button.on_click(lambda _e: self._load_preset())
+        # room at the bottom, so the pinned E-STOP never covers the last control
+        gui.add_html('<div style="height:84px"></div>', order=1000.0)
         self._locked_widgets = [
             self.arm_button,
             self.disarm_button,
@@ -154,33 +232,53 @@ class ClientControls:
         label = f"{name} [{spec.unit}]"
         hint = f"{spec.description} ({spec.min:g} to {spec.max:g} {spec.unit})"
         step = _step(spec)
+        # The slider shows the range (its ends are marked); the exact entry is a text box, not
+        # a number input: a browser number input clamps to its min/max before anything reaches
+        # the server (50 became 12 and was applied), so the box keeps exactly what was typed and
+        # the server's bound check (ControlPath.validate) decides, with its reason shown here.
         s = gui.add_slider(
-            label, spec.min, spec.max, step, float(spec.default), disabled=True, hint=hint
-        )
-        n = gui.add_number(
-            f"{name} exact",
+            label,
+            spec.min,
+            spec.max,
+            step,
             float(spec.default),
-            min=spec.min,
-            max=spec.max,
-            step=step / 10,
+            marks=((spec.min, f"{spec.min:g}"), (spec.max, f"{spec.max:g}")),
             disabled=True,
             hint=hint,
         )
+        n = gui.add_text(f"{name} exact", f"{spec.default:g}", disabled=True, hint=hint)
+        check = gui.add_html(_check_html(self._verdict(name, n.value), verb=_verb(name)))
         guard = {"busy": False}
 
-        def sync(src: Any, dst: Any) -> None:
+        def from_slider() -> None:
             if guard["busy"]:
                 return
             guard["busy"] = True
             try:
-                v = src.value
-                if isinstance(v, int | float) and math.isfinite(v) and dst.value != v:
-                    dst.value = v
+                v = s.value
+                if isinstance(v, int | float) and math.isfinite(v):
+                    text = f"{v:g}"
+                    if parse_number(n.value) != v:
+                        n.value = text
+                    self._show_check(name)
             finally:
                 guard["busy"] = False
 
-        s.on_update(lambda _e: sync(s, n))
-        n.on_update(lambda _e: sync(n, s))
+        def from_text() -> None:
+            self._show_check(name)
+            if guard["busy"]:
+                return
+            guard["busy"] = True
+            try:
+                ok, _why = self._verdict(name, n.value)
+                v = parse_number(n.value)
+                if ok and v is not None and s.value != v:
+                    s.value = v  # only a value that may be sent moves the slider
+            finally:
+                guard["busy"] = False
+
+        s.on_update(lambda _e: from_slider())
+        n.on_update(lambda _e: from_text())
         md = gui.add_markdown(f"in force: — {spec.unit}")
         if name != "leap":  # the leap is sent by its own one-shot button
             b = gui.add_button(f"Apply {name}", disabled=True)
@@ -188,7 +286,47 @@ class ClientControls:
             self.applies[name] = b
         self.sliders[name] = s
         self.numbers[name] = n
+        self.checks[name] = check
         self.in_force_md[name] = md
+
+    def _verdict(self, name: str, text: Any) -> tuple[bool, str]:
+        """Whether the typed value may be sent, and why not (the server's own check)."""
+        try:
+            v = self.control.validate(name, text)
+        except SafetyError as e:
+            return False, str(e)
+        return True, f"{v:g} {self.profile.gains[name].unit}"
+
+    def _show_check(self, name: str, extra: str | None = None) -> None:
+        if self.closed:
+            return
+        ok, why = self._verdict(name, self.numbers[name].value)
+        html = _check_html((ok, why), extra, verb=_verb(name))
+        if self.checks[name].content != html:
+            self.checks[name].content = html
+        self._show_warnings()
+
+    def typed_gains(self) -> dict[str, float]:
+        """The gains as they would be after applying every entry that may be sent."""
+        out = self.control.confirmed_gains()
+        for name, box in self.numbers.items():
+            ok, _ = self._verdict(name, box.value)
+            v = parse_number(box.value)
+            if ok and v is not None:
+                out[name] = v
+        return out
+
+    def _show_warnings(self) -> None:
+        """The envelope warnings line (empty without a ``gain_warnings`` source)."""
+        if self.gain_warnings is None or self.closed:
+            return
+        try:
+            warnings = list(self.gain_warnings(self.typed_gains()))
+        except Exception as e:  # a broken check must not take the panel down
+            warnings = [f"envelope check unavailable: {e}"]
+        text = "\n".join(f"- ⚠ {w}" for w in warnings)
+        if self.warnings_md.content != text:
+            self.warnings_md.content = text
 
     # ------------------------------------------------------------------ actions
     def _say(self, text: str) -> None:
@@ -211,6 +349,7 @@ class ClientControls:
             for w in self._locked_widgets:
                 w.disabled = False
             self._say("")
+            self.refresh()  # then only the buttons that can succeed now stay enabled
         else:
             self._token = None
             self.lock_md.content = "Wrong token. " + LOCKED_NOTE
@@ -232,17 +371,19 @@ class ClientControls:
         self._guarded(self.control.release_estop, "E-stop released: arm again to run.")
 
     def _apply(self, name: str) -> GainResult:
-        value = self.numbers[name].value
-        result = self.control.set_gain(self.caller(), name, value)
+        typed = self.numbers[name].value
+        result = self.control.set_gain(self.caller(), name, typed)
         self.last_results[name] = result
         mark = {
             Outcome.APPLIED: "applied",
             Outcome.CLAMPED: "clamped",
             Outcome.REJECTED: "rejected",
             Outcome.NO_ANSWER: "no answer",
-            Outcome.REFUSED: "refused",
+            Outcome.REFUSED: "refused, nothing sent",
         }[result.outcome]
-        self._say(f"{name} = {result.requested:g}: **{mark}** — {result.message}")
+        shown = typed.strip() if isinstance(typed, str) else f"{typed:g}"
+        self._say(f"{name} = {shown or '(empty)'}: **{mark}** — {result.message}")
+        self._show_check(name, f"last Apply: {mark} — {result.message}")
         self.refresh()
         return result
 
@@ -266,20 +407,39 @@ class ClientControls:
             self._say(f"Could not load: {e}")
             return
         for name, v in gains.items():
-            spec = self.profile.gains[name]
-            v = min(max(v, spec.min), spec.max)
-            self.numbers[name].value = v
-            self.sliders[name].value = v
+            # exactly the file's value: one outside the bounds shows why it would not be sent
+            self.numbers[name].value = f"{v:g}"
+            self._show_check(name)
+            ok, _ = self._verdict(name, v)
+            if ok:
+                self.sliders[name].value = v
         self._say(f"Loaded {len(gains)} gains into the entries: press Apply to send each.")
 
     # ------------------------------------------------------------------ refresh
     def refresh(self) -> None:
-        """Show the robot's status and the gains in force (the robot's reports, not sliders)."""
+        """Show the robot's status and the gains in force (the robot's reports, not sliders),
+        and enable only the buttons that can succeed in this state."""
         if self.closed:
             return
         mode, armed = self._status()
-        latched = " · e-stop latched (sending)" if self.control.estop_latched else ""
-        self.status_md.content = mode_text(mode, armed) + latched
+        latched = self.control.estop_latched
+        status = mode_text(mode, armed) + (" · e-stop latched (sending)" if latched else "")
+        alarms = self._alarms() if self._alarms is not None else []
+        if alarms:
+            status += "\n\n" + "\n".join(
+                f"- <span style='color:#c00'>**{a}**</span>" for a in alarms
+            )
+        if self.status_md.content != status:
+            self.status_md.content = status
+        self._set_enabled(
+            button_states(
+                unlocked=self.unlocked,
+                latched=latched,
+                armed_intent=self.control.armed_intent,
+                mode=mode,
+                armed=armed,
+            )
+        )
         confirmed = self.control.confirmed_gains()
         for name, md in self.in_force_md.items():
             v = confirmed.get(name)
@@ -287,3 +447,18 @@ class ClientControls:
             text = f"in force: {v:.4g} {unit}" if v is not None else f"in force: — {unit}"
             if md.content != text:
                 md.content = text
+
+    def _set_enabled(self, states: Mapping[str, bool]) -> None:
+        widgets: dict[str, list[Any]] = {
+            "arm": [self.arm_button],
+            "disarm": [self.disarm_button],
+            "release": [self.release_button],
+            "gains": [self.leap_button, *self.applies.values()],
+            "entries": [*self.sliders.values(), *self.numbers.values()],
+            "presets": [self.preset_path, self.save_button, self.load_button],
+        }
+        for key, ws in widgets.items():
+            for w in ws:
+                want = not states[key]
+                if w.disabled != want:
+                    w.disabled = want

@@ -93,6 +93,21 @@ def ground_ticks(x_now_m: float, view: SagittalView) -> np.ndarray:
     return np.arange(k0, k1 + 1) * TICK_SPACING_M - x_now_m
 
 
+_MODE_LABEL = {0: "idle", 1: "stance", 2: "flight", 3: "FAULT", 4: "E-STOPPED"}
+
+
+def phase_label(row: Mapping[str, float], geometric_stance: bool, stale: bool) -> tuple[str, bool]:
+    """The drawing's label and whether it is an alarm: the robot's own mode when it reports one
+    (a robot in FAULT is never labelled 'flight'), else stance/flight from the leg's geometry."""
+    if stale:
+        return "STALE", True
+    mode = row.get("mode", math.nan)
+    if math.isfinite(mode) and int(mode) in _MODE_LABEL:
+        m = int(mode)
+        return _MODE_LABEL[m], m >= 3
+    return ("stance" if geometric_stance else "flight"), False
+
+
 def sagittal_svg(
     row: Mapping[str, float],
     profile: Profile,
@@ -164,8 +179,12 @@ def sagittal_svg(
         f'fill="{body}" fill-opacity="0.85" stroke="#1e1e1e" stroke-width="1"/>'
     )
     out.append(_line(view, hip, d.toe, "leg", "#1e1e1e", 4))
-    label = "STALE" if stale else ("stance" if d.stance else "flight")
-    colour = "#c00000" if stale else "#444"
+    label, alarm = phase_label(row, d.stance, stale)
+    hip_z = d.hip[1]
+    if math.isfinite(hip_z) and not view.z_lo_m <= hip_z <= view.z_hi_m:
+        label += f" · hip off the drawing at z = {hip_z:.2f} m"
+        alarm = True
+    colour = "#c00000" if alarm else "#444"
     out.append(
         f'<text id="phase" x="8" y="18" font-size="14" font-family="sans-serif" '
         f'fill="{colour}">{label}</text>'

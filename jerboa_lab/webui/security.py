@@ -7,13 +7,21 @@ is not this server's own address, before viser reads a single message from it, a
 connections passed so the control path can refuse anything from the others as a second line.
 It also removes viser's handler for client "share URL" requests (which would open a public tunnel
 to the robot) and hides the share button.
+
+Also here: :func:`malformed_request`, the HTTP-level check that answers a malformed request (two
+``Host`` headers, say) with 400 before any handshake, and :class:`RefusalBursts`, which counts
+refused control attempts and turns a burst of them into one recorded event (a page clicking a
+locked button 1,000 times is one incident, not 1,000 lines in the recording).
 """
 
 from __future__ import annotations
 
 import secrets
 import threading
-from collections.abc import Iterable
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -64,18 +72,24 @@ def allowed_hosts(host: str, port: int, extra: Iterable[str] = ()) -> frozenset[
 
 
 def origin_allowed(origin: str | None, hosts: frozenset[str]) -> bool:
-    """True when ``origin`` (an Origin header) is ``http(s)://`` one of ``hosts``.
+    """True when ``origin`` (an Origin header) is exactly ``http://`` one of ``hosts``.
 
+    Only ``http://``: the server speaks plain HTTP, so a page of this server has an
+    ``http://`` origin; an ``https://`` origin naming our address is some other server's page
+    (a TLS proxy would have to be declared with ``allow_hosts``, and still send ``http``).
     A missing or ``null`` Origin is refused: browsers always send one on a WebSocket, and a
-    sandboxed or file:// page sends ``null``.
+    sandboxed or file:// page sends ``null``. A path, query or user part is refused too: a
+    browser never sends one in an Origin.
     """
     if not origin or origin.strip().lower() == "null":
         return False
     try:
         u = urlsplit(origin.strip())
-        if u.scheme not in ("http", "https") or not u.hostname:
+        if u.scheme != "http" or not u.hostname:
             return False
-        port = u.port or (443 if u.scheme == "https" else 80)
+        if u.path or u.query or u.fragment or u.username is not None:
+            return False
+        port = u.port or 80
     except ValueError:
         return False
     name = u.hostname.lower()
@@ -85,6 +99,121 @@ def origin_allowed(origin: str | None, hosts: frozenset[str]) -> bool:
 def host_allowed(host_header: str | None, hosts: frozenset[str]) -> bool:
     """DNS-rebinding guard: the Host header must also name this server."""
     return bool(host_header) and host_header.strip().lower() in hosts
+
+
+SINGLE_HEADERS = (
+    "Host",
+    "Origin",
+    "Upgrade",
+    "Sec-WebSocket-Key",
+    "Sec-WebSocket-Version",
+)
+
+
+def malformed_request(headers: Any) -> str | None:
+    """Why an HTTP request is malformed (for a 400), or None.
+
+    ``headers``: a websockets ``Headers`` (``get_all``). HTTP/1.1 requires exactly one
+    ``Host``; the headers a WebSocket handshake or our origin check reads must not repeat
+    (which of two Hosts would a check have seen?).
+    """
+    hosts = headers.get_all("Host")
+    if len(hosts) != 1:
+        return "a request must carry exactly one Host header" if hosts else "no Host header"
+    for name in SINGLE_HEADERS[1:]:
+        if len(headers.get_all(name)) > 1:
+            return f"more than one {name} header"
+    return None
+
+
+def _one(headers: Any, name: str) -> str | None:
+    """The header's value if it occurs exactly once, else None (never raises)."""
+    if headers is None:
+        return None
+    try:
+        values = headers.get_all(name)
+    except Exception:
+        return None
+    return values[0] if len(values) == 1 else None
+
+
+@dataclass
+class _Burst:
+    first_t: float  # wall clock, Unix s
+    first_mono: float
+    last_mono: float
+    count: int = 0
+    actions: Counter[str] = field(default_factory=Counter)
+    why: Counter[str] = field(default_factory=Counter)
+    clients: set[Any] = field(default_factory=set)
+
+    def payload(self, last_t: float) -> dict[str, Any]:
+        return {
+            "t_unix": self.first_t,
+            "count": self.count,
+            "first_t_unix": self.first_t,
+            "last_t_unix": last_t,
+            "action": self.actions.most_common(1)[0][0],
+            "why": self.why.most_common(1)[0][0],
+            "actions": dict(self.actions),
+            "reasons": dict(self.why),
+            "clients": sorted(str(c) for c in self.clients),
+        }
+
+
+class RefusalBursts:
+    """Counts refused control attempts; one record per burst of them.
+
+    A burst is a run of refusals with gaps shorter than ``quiet_s``. :meth:`note` counts one;
+    :meth:`ended` returns the record of a burst once ``quiet_s`` has passed since its last
+    refusal (the control path's ticker asks), :meth:`flush` the open one (at close). ``total``
+    counts every refusal ever. Thread-safe.
+    """
+
+    def __init__(self, quiet_s: float = 5.0, clock: Callable[[], float] = time.monotonic):
+        self.quiet_s = quiet_s
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._burst: _Burst | None = None
+        self._last_t = 0.0
+        self.total = 0
+        self.bursts = 0
+
+    def note(self, action: str, why: str, client: Any = None) -> list[dict[str, Any]]:
+        """Count one refusal; returns the record of a burst this one ended (if any)."""
+        now, t = self._clock(), time.time()
+        out: list[dict[str, Any]] = []
+        with self._lock:
+            b = self._burst
+            if b is not None and now - b.last_mono >= self.quiet_s:
+                out.append(b.payload(self._last_t))
+                b = self._burst = None
+            if b is None:
+                b = self._burst = _Burst(first_t=t, first_mono=now, last_mono=now)
+                self.bursts += 1
+            b.count += 1
+            b.last_mono = now
+            b.actions[action] += 1
+            b.why[why] += 1
+            b.clients.add(client)
+            self._last_t = t
+            self.total += 1
+        return out
+
+    def ended(self) -> list[dict[str, Any]]:
+        """The record of the open burst if it has been quiet for ``quiet_s``, else nothing."""
+        with self._lock:
+            b = self._burst
+            if b is None or self._clock() - b.last_mono < self.quiet_s:
+                return []
+            self._burst = None
+            return [b.payload(self._last_t)]
+
+    def flush(self) -> list[dict[str, Any]]:
+        """The record of the open burst, ended now (session closing)."""
+        with self._lock:
+            b, self._burst = self._burst, None
+            return [b.payload(self._last_t)] if b is not None else []
 
 
 class ConnectionGuard:
@@ -123,8 +252,8 @@ class ConnectionGuard:
         ws = self._server._websock_server
         raw = ws._live_connections.get(conn.client_id)
         headers = getattr(getattr(raw, "request", None), "headers", None)
-        origin = headers.get("Origin") if headers is not None else None
-        host = headers.get("Host") if headers is not None else None
+        origin = _one(headers, "Origin")  # a repeated header counts as none: refused
+        host = _one(headers, "Host")
         if origin_allowed(origin, self.hosts) and host_allowed(host, self.hosts):
             with self._lock:
                 self._trusted.add(conn.client_id)

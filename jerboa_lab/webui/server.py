@@ -3,17 +3,33 @@
 viser silently moves to the next free port when the requested one is taken; a lab app must not
 (the printed URL and the allowed origins would be wrong), so :func:`open_server` checks the port
 first and again after viser bound, and raises :class:`PortInUseError` with a fix.
+
+Malformed HTTP requests (two ``Host`` headers, a repeated ``Origin`` or handshake header) are
+answered ``400 Bad Request`` before viser or the origin guard sees them: viser has no hook for
+that, so :func:`open_server` gives the websockets server viser starts a ``process_request`` that
+checks :func:`~jerboa_lab.webui.security.malformed_request` first and then calls viser's own.
 """
 
 from __future__ import annotations
 
 import contextlib
+import http
+import logging
 import socket
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 from jerboa_lab.errors import ConfigError
-from jerboa_lab.webui.security import ConnectionGuard, allowed_hosts, new_token
+from jerboa_lab.webui.security import (
+    ConnectionGuard,
+    allowed_hosts,
+    malformed_request,
+    new_token,
+)
+
+log = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
@@ -72,6 +88,42 @@ class WebServer:
             self.viser.stop()
 
 
+_SERVE_PATCH = threading.Lock()
+
+
+def _checked(inner: Callable[..., Any] | None, stats: dict[str, int]) -> Callable[..., Any]:
+    """A websockets ``process_request`` answering malformed requests 400, then ``inner``."""
+
+    def process_request(connection: Any, request: Any) -> Any:
+        why = malformed_request(request.headers)
+        if why is not None:
+            stats["bad_requests"] = stats.get("bad_requests", 0) + 1
+            return connection.respond(http.HTTPStatus.BAD_REQUEST, f"Bad request: {why}\n")
+        return inner(connection, request) if inner is not None else None
+
+    return process_request
+
+
+@contextlib.contextmanager
+def _requests_checked(stats: dict[str, int]) -> Iterator[None]:
+    """While viser starts its websockets server, hand it our request check (viser has no hook)."""
+    import websockets.asyncio.server as wss
+
+    real = wss.serve
+
+    class checked_serve(real):  # type: ignore[misc, valid-type]
+        def __init__(self, *a: Any, process_request: Any = None, **kw: Any) -> None:
+            stats["installed"] = 1
+            super().__init__(*a, process_request=_checked(process_request, stats), **kw)
+
+    with _SERVE_PATCH:
+        wss.serve = checked_serve  # type: ignore[misc]
+        try:
+            yield
+        finally:
+            wss.serve = real  # type: ignore[misc]
+
+
 def open_server(
     host: str = DEFAULT_HOST,
     port: int = DEFAULT_PORT,
@@ -87,12 +139,22 @@ def open_server(
         raise ConfigError(f"--port {port}: choose a port between 1 and 65535")
     if not port_free(host, port):
         raise PortInUseError(host, port)
+    stats: dict[str, int] = {}
     try:
-        srv = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        with _requests_checked(stats):
+            srv = viser.ViserServer(host=host, port=port, label=label, verbose=False)
     except OSError as e:
         raise ConfigError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
     if srv.get_port() != port:  # lost a race: viser moved on
         srv.stop()
         raise PortInUseError(host, port)
-    guard = ConnectionGuard(srv, allowed_hosts(host, port, allow_hosts)).install()
-    return WebServer(srv, guard, token or new_token(), host, port)
+    if not stats.get("installed"):
+        log.warning(
+            "this viser version starts its server differently: malformed requests get no 400"
+        )
+    try:
+        guard = ConnectionGuard(srv, allowed_hosts(host, port, allow_hosts)).install()
+    except BaseException:
+        srv.stop()
+        raise
+    return WebServer(srv, guard, token or new_token(), host, port, extra={"requests": stats})

@@ -40,40 +40,51 @@ class DashboardSession:
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def start(self) -> DashboardSession:
+        """Open the server and start every part; if any step fails, close what was opened.
+
+        Exception-safe: a failure after the server is listening (a view that cannot be built, a
+        control path that cannot start) stops everything started so far, in reverse order, so
+        the port is free again and no thread is left running, then re-raises.
+        """
         from jerboa_lab.webui.app import LabApp
         from jerboa_lab.webui.control import ControlPath
         from jerboa_lab.webui.dashboard import Dashboard
         from jerboa_lab.webui.overlay import Overlay
 
-        self.web = open_server(self.host, self.port, token=self.token, label=self.label)
-        self.closers.append(self.web.stop)
-        self.control = None
-        if self.control_bus is not None:
-            self.control = ControlPath(self.control_bus, self.profile, self.web.token).start()
-            self.closers.append(self.control.close)
-        holder: dict[str, Any] = {}
-        self.app = LabApp(
-            self.web,
-            self.profile,
-            self.control,
-            status=lambda: holder["dash"].status() if "dash" in holder else (None, None),
-        )
-        self.closers.append(self.app.stop)
-        ov = Overlay(self.profile) if self.overlay else None
-        self.dashboard = Dashboard(self.app, self.feed, self.profile, overlay=ov)
-        holder["dash"] = self.dashboard
-        if self.control is None:
-            self.web.viser.gui.add_markdown(
-                "**Read-only session** (replay or no bus to send on): no robot controls.", order=0.0
+        try:
+            self.web = open_server(self.host, self.port, token=self.token, label=self.label)
+            self.closers.append(self.web.stop)
+            self.control = None
+            if self.control_bus is not None:
+                self.control = ControlPath(self.control_bus, self.profile, self.web.token).start()
+                self.closers.append(self.control.close)
+            holder: dict[str, Any] = {}
+            self.app = LabApp(
+                self.web,
+                self.profile,
+                self.control,
+                status=lambda: holder["dash"].status() if "dash" in holder else (None, None),
             )
-        from jerboa_lab.webui.compare import CompareView
+            self.closers.append(self.app.stop)
+            ov = Overlay(self.profile) if self.overlay else None
+            self.dashboard = Dashboard(self.app, self.feed, self.profile, overlay=ov)
+            self.closers.append(self.dashboard.stop)  # safe before start: stops what started
+            holder["dash"] = self.dashboard
+            if self.control is None:
+                self.web.viser.gui.add_markdown(
+                    "**Read-only session** (replay or no bus to send on): no robot controls.",
+                    order=0.0,
+                )
+            from jerboa_lab.webui.compare import CompareView
 
-        self.compare = CompareView(
-            self.app, self.profile, paths=self.compare_paths, simulate=self.simulate_panel
-        )
-        self.dashboard.start()
-        self.closers.append(self.dashboard.stop)
-        self.closers.append(self.compare.stop)
+            self.compare = CompareView(
+                self.app, self.profile, paths=self.compare_paths, simulate=self.simulate_panel
+            )
+            self.closers.append(self.compare.stop)
+            self.dashboard.start()
+        except BaseException:  # Ctrl-C during start too: never leave the server listening
+            self.stop()
+            raise
         return self
 
     def arm_locally(self) -> None:

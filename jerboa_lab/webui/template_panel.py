@@ -147,3 +147,72 @@ def figure(r: TemplateResult) -> np.ndarray:
     w, h = fig.canvas.get_width_height()
     img = np.frombuffer(buf.getvalue(), np.uint8).reshape(h, w, 4)
     return np.ascontiguousarray(img[:, :, :3])
+
+
+class SessionStrides:
+    """The strides of the whole session, numbered from its first touchdown, from window analyses.
+
+    The live analysis sees only the newest ``analysis_window_s`` of telemetry, so its own stride
+    index restarts at 0 in every window (the touchdown at 95.02 s was stride 73, later 53). Here
+    each analysed stride is matched to a touchdown seen before (same ``t_td`` within
+    ``match_s``; telemetry seconds are fixed for the session): it keeps that stride's number, and
+    a new touchdown gets the next number. Inside the window the newest analysis is the truth
+    (rows are replaced, touchdowns it no longer finds are dropped); the first ``settle_s`` of a
+    window that no longer starts at the session's start, where a stride may be cut, are left
+    as earlier analyses saw them, and older strides
+    are kept as they were last analysed. The numbers are identities: one never changes, and
+    ``stride`` is increasing in ``t_td`` unless a touchdown is found late between two others.
+    """
+
+    def __init__(self, *, match_s: float = 0.02, settle_s: float = 1.0, max_rows: int = 100_000):
+        self.match_s = match_s
+        self.settle_s = settle_s
+        self.max_rows = max_rows
+        self.table: Any = None  # pandas, sorted by t_td, ``stride`` = session number
+        self._next = 0
+        self._t_start: float | None = None  # start of the first window: the session's start
+
+    def __len__(self) -> int:
+        return 0 if self.table is None else len(self.table)
+
+    def update(self, window: Any, t_window_start: float) -> Any:
+        """Merge the stride table of one analysis window (``t_td`` on the session clock);
+        returns the session table."""
+        import pandas as pd
+
+        if window is None or not len(window):
+            return self.table
+        new = window.sort_values("t_td").reset_index(drop=True)
+        if self._t_start is None:
+            self._t_start = t_window_start
+        cut = t_window_start > self._t_start  # the window no longer starts at the session's start
+        if cut and self.table is not None and len(self.table):
+            new = new[new["t_td"] >= t_window_start + self.settle_s].reset_index(drop=True)
+        if not len(new):
+            return self.table
+        old = self.table if self.table is not None else new.iloc[0:0]
+        t_old = old["t_td"].to_numpy(float)
+        t_new = new["t_td"].to_numpy(float)
+        numbers = np.empty(len(new), np.int64)
+        if t_old.size:
+            j = np.clip(np.searchsorted(t_old, t_new), 1, t_old.size) - 1
+            j2 = np.minimum(j + 1, t_old.size - 1)
+            near = np.where(np.abs(t_old[j2] - t_new) < np.abs(t_old[j] - t_new), j2, j)
+            hit = np.abs(t_old[near] - t_new) <= self.match_s
+        else:
+            near = np.zeros(len(new), np.int64)
+            hit = np.zeros(len(new), bool)
+        old_numbers = old["stride"].to_numpy(np.int64)
+        numbers[hit] = old_numbers[near[hit]]
+        fresh = np.flatnonzero(~hit)
+        numbers[fresh] = self._next + np.arange(fresh.size)
+        self._next += int(fresh.size)
+        new = new.assign(stride=numbers)
+        # the analysed span's touchdowns replace what was there (found again, or no longer found)
+        keep = old[old["t_td"] < float(t_new[0]) - self.match_s]
+        merged = pd.concat([keep, new], ignore_index=True) if len(keep) else new
+        merged = merged.sort_values("t_td", kind="stable").reset_index(drop=True)
+        if len(merged) > self.max_rows:
+            merged = merged.iloc[-self.max_rows :].reset_index(drop=True)
+        self.table = merged
+        return merged

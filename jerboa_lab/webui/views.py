@@ -179,14 +179,24 @@ def _fmt_bytes(n: int) -> str:
     return f"{n} B"
 
 
-def motor_warnings(tel: Any) -> list[str]:
+def temp_limits(profile: Profile | None) -> tuple[float, float]:
+    """(warn, limit) motor temperatures in °C: the profile's, else the defaults."""
+    tq = getattr(profile, "torque", None)
+    return (
+        float(getattr(tq, "motor_temp_warn_c", TEMP_WARN_C)),
+        float(getattr(tq, "motor_temp_limit_c", TEMP_LIMIT_C)),
+    )
+
+
+def motor_warnings(tel: Any, profile: Profile | None = None) -> list[str]:
     """Thermal warnings: temperature near the limit, or RMS current above the continuous rating."""
+    warn_c, limit_c = temp_limits(profile)
     out = []
     for m in MOTORS:
         temp = tel.columns.get(f"temp_{m}_c")
         cur = tel.columns.get(f"current_{m}_a")
-        if temp is not None and len(temp) and np.isfinite(temp[-1]) and temp[-1] >= TEMP_WARN_C:
-            out.append(f"{m}: {temp[-1]:.0f} °C (limit {TEMP_LIMIT_C:.0f} °C)")
+        if temp is not None and len(temp) and np.isfinite(temp[-1]) and temp[-1] >= warn_c:
+            out.append(f"{m}: {temp[-1]:.0f} °C (limit {limit_c:.0f} °C)")
         if cur is not None and len(cur):
             c = cur[np.isfinite(cur)]
             if c.size:
@@ -194,6 +204,53 @@ def motor_warnings(tel: Any) -> list[str]:
                 if rms > CURRENT_CONTINUOUS_A:
                     out.append(f"{m}: {rms:.1f} A rms > {CURRENT_CONTINUOUS_A:.0f} A continuous")
     return out
+
+
+def lab_sent_messages(profile: Profile) -> frozenset[str]:
+    """Messages the DBC says this app sends (EStop, Arm, LabHeartbeat, GainSet).
+
+    They are silent on purpose (the heartbeat only while armed, EStop only while latched), so
+    their rolling counter resumes after a pause: a drop count for them would count the pause.
+    """
+    cached = _LAB_SENT.get(profile.hash)
+    if cached is None:
+        try:
+            cached = frozenset(
+                m.name for m in profile.db.messages if LAB_SENDER in (m.senders or [])
+            )
+        except Exception:  # a profile without a loadable DBC: count everything
+            cached = frozenset()
+        _LAB_SENT[profile.hash] = cached
+    return cached
+
+
+_LAB_SENT: dict[str, frozenset[str]] = {}
+LAB_SENDER = "LabApp"
+
+
+def last_seen_text(now: float, last_t: float) -> str:
+    """Time since an ID was last seen; never negative (a frame stamped a little after ``now``,
+    by another clock or a snapshot taken before the frame's batch, was seen just now)."""
+    if not math.isfinite(last_t):
+        return "never"
+    ago = max(0.0, now - last_t)
+    return f"{ago * 1000:.0f} ms" if ago < 10 else f"{ago:.0f} s"
+
+
+def per_id_table(stats: Any, profile: Profile, now: float) -> str:
+    """The per-ID accounting as one markdown table (rows on consecutive lines)."""
+    per_id = getattr(stats, "per_id", {}) or {}
+    if not per_id:
+        return ""
+    lab = lab_sent_messages(profile)
+    rows = ["| ID | message | drops | last seen |", "|---|---|---|---|"]
+    for fid in sorted(per_id):
+        s = per_id[fid]
+        name = getattr(s, "name", "") or "?"
+        drops = "— (sent here, paused on purpose)" if name in lab else str(getattr(s, "dropped", 0))
+        seen = last_seen_text(now, getattr(s, "last_t", math.nan))
+        rows.append(f"| 0x{fid:03X} | {name} | {drops} | {seen} |")
+    return "\n".join(rows)
 
 
 def health_markdown(stats: Any, tel: Any, profile: Profile, now: float | None = None) -> str:
@@ -220,59 +277,127 @@ def health_markdown(stats: Any, tel: Any, profile: Profile, now: float | None = 
             )
         else:
             lines.append("Not recording")
+        if getattr(stats, "recorder_error", None):
+            lines.append(f"**Recording failed:** {stats.recorder_error}")
         if getattr(stats, "source_error", None):
             lines.append(f"**Source error:** {stats.source_error}")
-        per_id = getattr(stats, "per_id", {}) or {}
-        if per_id:
-            lines.append("\n| ID | message | drops | last seen |\n|---|---|---|---|")
-            for fid in sorted(per_id):
-                s = per_id[fid]
-                last = getattr(s, "last_t", math.nan)
-                ago = now - last if math.isfinite(last) else math.inf
-                ago_txt = (
-                    f"{ago * 1000:.0f} ms"
-                    if ago < 10
-                    else ("never" if not math.isfinite(ago) else f"{ago:.0f} s")
-                )
-                lines.append(
-                    f"| 0x{fid:03X} | {getattr(s, 'name', '') or '?'} | {getattr(s, 'dropped', 0)} | {ago_txt} |"
-                )
+        table = per_id_table(stats, profile, now)
+        if table:
+            lines.append(table)
     row = last_row(tel)
     if row is not None:
         bat = tel.columns.get("battery_v")
         bv = float(bat[-1]) if bat is not None and len(bat) else math.nan
         faults = int(tel.columns["faults"][-1]) if "faults" in tel.columns and len(tel) else -1
-        from jerboa_lab.model.frames import Fault
-
-        fault_txt = (
-            "unknown"
-            if faults < 0
-            else (
-                "none"
-                if faults == 0
-                else ", ".join(
-                    f.name.lower()
-                    for f in Fault
-                    if faults & f  # type: ignore[operator]
-                )
-            )
-        )
-        lines.append(f"\nBattery **{bv:.2f} V** · faults: **{fault_txt}**")
+        lines.append(f"Battery **{bv:.2f} V** · faults: **{fault_text(faults)}**")
         temps = " · ".join(f"{m} {row.get(f'temp_{m}_c', math.nan):.0f} °C" for m in MOTORS)
         lines.append(f"Motors: {temps}")
-    for w in motor_warnings(tel):
+    for w in motor_warnings(tel, profile):
         lines.append(f"- ⚠ **{w}**")
     return "\n\n".join(lines)
+
+
+def fault_text(faults: int) -> str:
+    """Health.faults as words: 'unknown' (< 0), 'none', or the fault names."""
+    from jerboa_lab.model.frames import Fault
+
+    if faults < 0:
+        return "unknown"
+    if faults == 0:
+        return "none"
+    return ", ".join(f.name.lower().replace("_", " ") for f in Fault if faults & f)  # type: ignore[operator]
+
+
+# ------------------------------------------------------------------------------------- alarms
+MAX_PITCH_RAD = 1.2  # |φ1| past this: fallen or pitched over (the stride table's limit)
+
+
+def alarms(
+    tel: Any,
+    profile: Profile,
+    *,
+    now: float | None = None,
+    stats: Any = None,
+    estop_latched: bool = False,
+    expect_data: bool = True,
+    last_seen_unix: float | None = None,
+) -> list[str]:
+    """The conditions nobody may miss, one line each (empty when all is well).
+
+    FAULT mode and fault bits, e-stop (the robot's mode or the latch here), lost lab heartbeat,
+    stale data, a motor past the profile's temperature limit, a pose the robot on its boom
+    cannot have (hip below the ground or above the boom's reach, pitched over), and a failed
+    recording or source.
+    """
+    from jerboa_lab.model.frames import Fault, Mode
+
+    now = time.time() if now is None else now
+    out: list[str] = []
+    newest = newest_unix(tel)
+    if newest is None and last_seen_unix is not None:
+        newest = last_seen_unix  # the window is empty, but data was seen: stale, not "no data"
+    if newest is None:
+        if expect_data:
+            out.append("NO DATA from the robot")
+    elif now - newest > STALE_AFTER_S:
+        out.append(f"STALE — no data for {now - newest:.1f} s (what is shown is old)")
+    if estop_latched:
+        out.append("E-STOP latched: EStop repeating at 10 Hz until released")
+    row = last_row(tel)
+    if row is not None:
+        mode = int(row.get("mode", -1)) if math.isfinite(row.get("mode", math.nan)) else -1
+        faults = row.get("faults", math.nan)
+        faults = int(faults) if math.isfinite(faults) else -1
+        if mode == Mode.ESTOPPED:
+            out.append("Robot E-STOPPED")
+        elif mode == Mode.FAULT:
+            out.append(f"Robot in FAULT ({fault_text(faults)})")
+        if faults > 0:
+            if faults & Fault.HEARTBEAT_LOST:
+                out.append("Lab heartbeat lost: the controller disarmed the robot")
+            others = faults & ~int(Fault.HEARTBEAT_LOST)
+            if others:
+                out.append(f"Driver/encoder fault: {fault_text(others)}")
+        _, limit_c = temp_limits(profile)
+        for m in MOTORS:
+            temp = row.get(f"temp_{m}_c", math.nan)
+            if math.isfinite(temp) and temp > limit_c:
+                out.append(f"Motor {m} at {temp:.0f} °C, past its {limit_c:.0f} °C limit")
+        out.extend(pose_alarms(row, profile))
+    if stats is not None:
+        if getattr(stats, "recorder_error", None):
+            out.append(f"Recording failed: {stats.recorder_error}")
+        if getattr(stats, "source_error", None):
+            out.append(f"Bus error: {stats.source_error}")
+    return out
+
+
+def pose_alarms(row: Mapping[str, float], profile: Profile) -> list[str]:
+    """A state the robot on its boom cannot be in: the data (or the encoders) are wrong."""
+    out = []
+    z, phi1 = row.get("z_m", math.nan), row.get("phi1_rad", math.nan)
+    z_max = profile.boom.pivot_height_m + profile.boom.radius_m
+    if math.isfinite(z) and z < 0.0:
+        out.append(f"Implausible pose: hip {z:.2f} m, below the ground (check the boom encoder)")
+    elif math.isfinite(z) and z > z_max:
+        out.append(f"Implausible pose: hip {z:.2f} m, above the boom's reach {z_max:.2f} m")
+    if math.isfinite(phi1) and abs(phi1) > MAX_PITCH_RAD:
+        out.append(f"Implausible pose: body pitched {phi1:+.2f} rad (fallen?)")
+    return out
 
 
 # ------------------------------------------------------------------------------------- tuning
 def before_after(
     strides: Any, t_change: float | None, xdot_star: float | None, n_before: int = 10
 ) -> str:
-    """Before/after statistics of the strides around the last gain change (a markdown table).
+    """Before/after statistics of the valid strides around the last gain change (markdown).
 
-    ``strides`` is a stride table (pandas, columns per docs/strides.md) whose ``t_td`` is on the
-    same clock as ``t_change`` (seconds of the telemetry table).
+    ``strides`` is a stride table (pandas, columns per docs/strides.md; the whole session's for
+    the live panel) whose ``t_td`` is on the same clock as ``t_change`` (seconds of the
+    telemetry table). "since change" is every valid stride from the change on; "before" the
+    same number of valid strides just before it, so the two rows compare like with like (until
+    the first stride after the change is complete, "before" shows the last ``n_before``).
+    Without a change: the last ``n_before`` strides.
     """
     if strides is None or len(strides) == 0:
         return "*no strides yet*"
@@ -280,10 +405,9 @@ def before_after(
     if t_change is None:
         groups = {"last strides": df.tail(n_before)}
     else:
-        groups = {
-            "before": df[df["t_td"] < t_change].tail(n_before),
-            "since change": df[df["t_td"] >= t_change],
-        }
+        after = df[df["t_td"] >= t_change]
+        n = len(after) if len(after) else n_before
+        groups = {"before": df[df["t_td"] < t_change].tail(n), "since change": after}
     out = [
         "| | n | apex z (m) | κ mean ± std | speed err (m/s) | a1 peak | a2 peak |",
         "|---|---|---|---|---|---|---|",
@@ -306,6 +430,22 @@ def before_after(
             f"{a1:.4f} | {a2:.4f} |"
         )
     return "\n".join(out)
+
+
+def last_gain_change_t(strides: Any, ignore: tuple[str, ...] = ("leap",)) -> float | None:
+    """``t_td`` of the first stride after the last change of a reported gain (the stride
+    table's ``gain_*`` columns: the robot's own report), or None if the gains never changed.
+    The one-shot leap is ignored (it is set and cleared again by design)."""
+    if strides is None or len(strides) < 2:
+        return None
+    cols = [c for c in strides.columns if c.startswith("gain_") and c[5:] not in ignore]
+    if not cols:
+        return None
+    g = strides[cols].to_numpy(float)
+    changed = np.flatnonzero(np.any(np.abs(np.diff(g, axis=0)) > 1e-9, axis=1))
+    if not changed.size:
+        return None
+    return float(strides["t_td"].to_numpy(float)[changed[-1] + 1])
 
 
 def stride_table_markdown(strides: Any, n: int = 8) -> str:

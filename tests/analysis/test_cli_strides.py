@@ -144,5 +144,8 @@ def test_report_cli(logs: Path, capsys) -> None:
         == 0
     )
     assert png.read_bytes()[:4] == b"\x89PNG"
-    assert main(["report", str(logs), "-o", str(out), "--group-by", "nosuch", "--no-progress"]) == 1
+    assert main(["report", str(logs), "-o", str(out), "--no-progress"]) == 1  # exists
+    assert "exists; pass --force" in capsys.readouterr().err
+    args = ["report", str(logs), "-o", str(out), "--group-by", "nosuch", "--no-progress", "-f"]
+    assert main(args) == 1
     assert "no such stride-table column" in capsys.readouterr().err

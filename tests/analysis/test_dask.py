@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jerboa_lab.analysis.batch import StrideJob, concat_results, run_dask, run_pool
+from jerboa_lab.analysis.batch import StrideJob, concat_results, file_sha256, run_dask, run_pool
 from jerboa_lab.cli import main
 
 distributed = pytest.importorskip("distributed")  # a test dependency (pyproject [test])
@@ -50,7 +50,10 @@ def test_dask_matches_process_pool(logs, cluster, tmp_path: Path) -> None:
     pd.testing.assert_frame_equal(remote, local)
     back = pd.read_parquet(ds).sort_values(["t_td"]).reset_index(drop=True)
     assert len(back) == len(local)
-    assert set(back["file"].astype(str)) == {"vertical.log", "point-mass.log"}
+    # one partition per input, keyed by its name and content hash; rows name their source
+    keys = {f"{p.name}-{file_sha256(p)[:12]}" for p in logs}
+    assert set(back["file"].astype(str)) == keys
+    assert set(back["source_path"]) == {str(p.resolve()) for p in logs}
     np.testing.assert_allclose(np.sort(back["kappa"]), np.sort(local["kappa"]))
     import duckdb
 

@@ -98,9 +98,15 @@ def test_template_predictions_follow_the_gains() -> None:
     }  # fmt: skip
     p = template_predictions(pd.DataFrame(base))
     assert p["speed"][0] == pytest.approx(1 + 2 * 0.1 * -1.2)
+    # pitch: the exact HIR stride map at the gains' finite k_g; at a high k_g its dominant
+    # eigenvalue is the paper's zeta_pitch = e^(-k T_s) (1 - k T_f), the other tends to 0
     zp = np.exp(-10 * 0.1) * (1 - 10 * 0.2)
-    assert p["pitch"][0] == pytest.approx(zp)
+    assert np.max(np.abs(p["pitch"])) != pytest.approx(abs(zp), abs=0.05)  # k_g = 11: far off
+    base["gain_k_g"] = np.full(rows, 1e4)
+    e = template_predictions(pd.DataFrame(base))["pitch"]
+    assert e[0] == pytest.approx(zp, abs=2e-3) and abs(e[1]) < 2e-3
     base["gain_k_p"] = np.full(rows, 0.3)
+    base["gain_k_g"] = np.full(rows, 11.0)
     assert template_predictions(pd.DataFrame(base))["speed"][0] == pytest.approx(1 - 0.72)
 
 
@@ -197,3 +203,64 @@ def test_predictions_on_an_executor_match_serial() -> None:
     assert serial["point-mass"]["speed"].predicted_eigenvalues[0] == pytest.approx(
         1 + 2 * 0.1 * np.median(df["zdot_td"])
     )
+
+
+def test_degenerate_maps_read_na_and_the_three_way_columns() -> None:
+    """Speed and w on the vertical body (x locked) and pitch where phi1 is locked read n/a,
+    even when the fitted column is not exactly constant; a full-model prediction passed in as
+    data is shown beside the template's, each checked against the measured interval."""
+    x = _iterate(np.array([[0.5]]), np.array([0.95]), 80, 0.01, seed=5)[:, 0]
+    n = x.size
+    rng = np.random.default_rng(1)
+    df = pd.DataFrame({
+        "file": "f", "stride": np.arange(n), "valid": True, "body": "vertical", "kappa": x,
+        "speed_mean": 1e-15 * rng.standard_normal(n), "a1_td": x, "events": "kinematic",
+    })  # fmt: skip
+    maps = {"kappa": ("kappa",), "speed": ("speed_mean",), "pitch": ("a1_td",)}
+    full = {"vertical": {"kappa": {"eigenvalues": [0.5], "radius_ci": [0.45, 0.55]},
+                         "speed": {"eigenvalues": None, "degenerate": "x locked"}}}  # fmt: skip
+    res = template_return_maps(df, maps=maps, n_boot=200, full_model=full)["vertical"]
+    assert res["speed"].verdict == "n/a" and res["speed"].degenerate
+    assert res["pitch"].verdict == "n/a" and res["pitch"].degenerate == "phi1 locked"
+    k = res["kappa"]
+    assert k.verdict == "stable" and k.full_model_eigenvalues[0] == 0.5
+    lo, hi = k.radius_ci
+    assert lo < 0.5 < hi and k.agrees(np.array([0.5])) is True
+    assert k.agrees(np.array([hi + 0.1])) is False
+    text = format_verdicts({"vertical": res})
+    assert text.splitlines()[0].startswith("events: kinematic")
+    speed_line = next(ln for ln in text.splitlines() if " speed " in ln)
+    assert "n/a" in speed_line and "stable" not in speed_line
+    kappa_line = next(ln for ln in text.splitlines() if " kappa " in ln)
+    assert "0.500" in kappa_line
+
+
+def test_return_map_figure_draws_each_predictions_slope() -> None:
+    """Beside the fitted line: the template's slope dashed, the full model's dotted, through
+    the fitted fixed point; an n/a map draws no line."""
+    from jerboa_lab.analysis.report import return_map_figure
+
+    x = _iterate(np.array([[0.5]]), np.array([0.95]), 80, 0.01, seed=5)[:, 0]
+    n = x.size
+    df = pd.DataFrame({"file": "f", "stride": np.arange(n), "valid": True, "body": "vertical",
+                       "kappa": x, "speed_mean": np.zeros(n)})  # fmt: skip
+    full = {"vertical": {"kappa": {"eigenvalues": [0.3], "radius_ci": [0.2, 0.4]}}}
+    maps = template_return_maps(df, maps={"kappa": ("kappa",), "speed": ("speed_mean",)},
+                                n_boot=100, full_model=full)  # fmt: skip
+    fig = return_map_figure(maps)
+    ax_k, ax_s = fig.axes[0], fig.axes[1]
+    def slopes(ax, style):  # the identity line is the grey dashed one
+        out = []
+        for ln in ax.lines:
+            if ln.get_linestyle() == style and ln.get_color() != "0.5":
+                (x0, x1), (y0, y1) = ln.get_xdata(), ln.get_ydata()
+                out.append((y1 - y0) / (x1 - x0))
+        return out
+
+    tmpl = float(np.real(maps["vertical"]["kappa"].predicted_eigenvalues[0]))
+    assert slopes(ax_k, "--") == [pytest.approx(tmpl)]
+    assert slopes(ax_k, ":") == [pytest.approx(0.3)]
+    assert slopes(ax_s, "--") == [] and slopes(ax_s, ":") == []
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

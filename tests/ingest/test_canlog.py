@@ -132,14 +132,20 @@ def test_garbage_line_is_reported_by_number(tmp_path):
     with pytest.raises(
         InputFormatError, match=r"bad\.log: line 4: cannot parse '\(1\.002000\) can0 10G#zz'"
     ):
-        read_log(p)
+        read_log(p, strict=True)
+    # by default the bad lines are skipped and named, the good frames kept
+    frames, info = read_log(p)
+    assert frames.arb_id.tolist() == [0x100, 0x101]
+    assert [d.lineno for d in info.damaged] == [4, 5]
 
 
 def test_screen_line_inside_a_timestamped_log(tmp_path):
     p = tmp_path / "mixed.log"
     p.write_text("(1.0) can0 100#01\n  can0  123   [2]  01 02\n")
     with pytest.raises(InputFormatError, match="line 2: this is candump's default screen format"):
-        read_log(p)
+        read_log(p, strict=True)
+    frames, info = read_log(p)
+    assert len(frames) == 1 and info.damaged[0].reason == "candump screen format, no timestamp"
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".trc", ".log.gz"])

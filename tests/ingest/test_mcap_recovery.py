@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -212,3 +213,142 @@ def test_kill_minus_9_keeps_every_complete_chunk(tmp_path):
     counter = rec.frames.data[:, :4].copy().view("<u4")[:, 0]
     assert np.array_equal(counter, np.arange(n))  # a gapless prefix, in order
     assert rec.profile().name == "jerboa-boom-v1"  # attachments were written first
+
+
+# ------------------------------------------------------------------------- jerboa-lab recover
+
+RECOVER_CHILD = textwrap.dedent(
+    """
+    import sys, time
+    import numpy as np
+    from jerboa_lab.model.profile import load_profile
+    from jerboa_lab.model.frames import FrameBatch
+    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+
+    prof = load_profile()
+    w = RecordingWriter(sys.argv[1], prof, chunk_s=0.2, metadata={"body": "planar"})
+    w.attach("notes.txt", b"spring 2", "text/plain")
+    i = 0
+    t0 = time.time()
+    while True:  # frames, an event and a note every 10 ms, until killed
+        n = 50
+        t = t0 + (i + np.arange(n)) * 2e-4
+        data = np.zeros((n, 8), np.uint8)
+        data[:, :4] = np.frombuffer((i + np.arange(n, dtype='<u4')).tobytes(), np.uint8).reshape(n, 4)
+        w.write_frames(FrameBatch.from_arrays(t, 0x100, data))
+        w.write_event(float(t[0]), "Note", {"i": i})
+        w.write_json("/lab/notes", float(t[0]), {"i": i})
+        i += n
+        if i >= 3000:
+            print("ready", flush=True)
+        time.sleep(0.01)
+    """
+)
+
+
+def _messages_in_file_order(path) -> list[tuple[str, int, bytes]]:
+    scan = scan_mcap(path)
+    try:
+        out = []
+        for blk in scan.blocks():
+            for i in range(len(blk)):
+                topic = scan.channels[int(blk.channel_id[i])].topic
+                out.append((topic, int(blk.log_time[i]), bytes(blk.payload(i))))
+        return out
+    finally:
+        scan.close()
+
+
+def _official(path) -> tuple[list[tuple[str, int, bytes]], Any]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        msgs = [
+            (ch.topic, m.log_time, bytes(m.data))
+            for _s, ch, m in r.iter_messages(log_time_order=False)
+        ]
+        summary = r.get_summary()
+        atts = [(a.name, a.data) for a in r.iter_attachments()]
+        meta = [(m.name, dict(m.metadata)) for m in r.iter_metadata()]
+    return msgs, (summary, atts, meta)
+
+
+def _recover(src, out, *extra) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "jerboa_lab", "recover", str(src), "-o", str(out), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True)
+
+
+@pytest.mark.slow
+def test_recover_a_killed_recording_keeps_every_channel_event_and_attachment(tmp_path, profile):
+    killed = tmp_path / "killed.mcap"
+    script = tmp_path / "child.py"
+    script.write_text(RECOVER_CHILD)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(killed)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    before = _messages_in_file_order(killed)
+    damaged = read_recording(killed)
+    assert damaged.truncated and len(damaged.events) >= 2
+
+    out = tmp_path / "fixed.mcap"
+    r = _recover(killed, out)
+    assert r.returncode == 0, r.stderr
+    assert "truncated" in r.stderr
+    # the official reader reads it (CRCs checked), with every message in the order written
+    msgs, (summary, atts, meta) = _official(out)
+    assert msgs == before
+    topics = {c.topic for c in summary.channels.values()}
+    assert topics == set(damaged.topics)  # every channel, decoded ones included
+    assert ("notes.txt", b"spring 2") in atts and len(atts) == len(damaged.attachments)
+    assert [n for n, _ in meta] == ["jerboa.recording", "jerboa.profile", "jerboa.session"]
+    assert dict(meta)["jerboa.session"] == {"body": "planar"}
+    # ours reads it as a complete recording: same frames bit for bit, same events, in order
+    fixed = read_recording(out)
+    assert not fixed.truncated and not fixed.problems
+    for col in ("t", "arb_id", "dlc", "data", "flags"):
+        assert np.array_equal(getattr(fixed.frames, col), getattr(damaged.frames, col))
+    assert [(e.t, e.kind, e.data) for e in fixed.events] == [
+        (e.t, e.kind, e.data) for e in damaged.events
+    ]
+    assert fixed.json_topics == damaged.json_topics
+    assert fixed.profile().hash == profile.hash
+
+    # the overwrite rule: an existing OUT is refused without --force, and left as it was
+    size = out.stat().st_size
+    r = _recover(killed, out)
+    assert r.returncode == 1 and "--force" in r.stderr and out.stat().st_size == size
+    assert _recover(killed, out, "--force", "--json").returncode == 0
+
+
+def test_recover_skips_only_a_corrupt_chunk_and_names_it(recording, tmp_path):
+    from jerboa_lab.ingest.mcap_recover import recover_mcap
+
+    path, fb, ends = recording
+    data = bytearray(path.read_bytes())
+    data[ends[2] - 100] ^= 0x10  # inside the third frame chunk's compressed data
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    out = tmp_path / "out.mcap"
+    rep = recover_mcap(bad, out)
+    assert any("chunk at byte" in p for p in rep.problems)
+    msgs, (summary, atts, _meta) = _official(out)
+    assert msgs == _messages_in_file_order(bad)
+    assert rep.messages[FRAMES_TOPIC] == 5 and rep.messages["/jerboa/events"] < 24
+    back = read_recording(out)
+    assert len(back.frames) == 5000 and not back.problems
+    assert set(back.frames.t.tolist()) < set(fb.t.tolist())
+
+
+def test_recover_refuses_a_file_with_nothing_left(tmp_path):
+    from jerboa_lab.ingest.mcap_recover import MAGIC, recover_mcap
+
+    p = tmp_path / "cut.mcap"
+    p.write_bytes(MAGIC + b"\x01\x05")
+    with pytest.raises(TruncatedFileError, match="nothing to recover"):
+        recover_mcap(p, tmp_path / "o.mcap")

@@ -22,7 +22,7 @@ def test_default_profile_values(profile):
     assert profile.robot.total_mass_kg == pytest.approx(2.419)
     assert profile.robot.tail_inertia_kgm2 == pytest.approx(0.0135)
     assert profile.leg.stiffness(profile.robot.total_mass_kg) == pytest.approx(2177.1)
-    assert profile.leg.static_sag_m() == pytest.approx(0.0109, abs=1e-4)
+    assert profile.leg.static_sag_m(profile.robot.gravity_mps2) == pytest.approx(0.0109, abs=1e-4)
     assert profile.frame_id("Boom") == 0x100 and profile.frame_id("GainAck") == 0x141
     m2 = profile.robot.m2
     assert m2[0, 1] == m2[1, 0] == m2[1, 1] == pytest.approx(0.0135)
@@ -168,3 +168,31 @@ def test_telemetry_doc_lists_every_column():
     doc = (Path(__file__).resolve().parents[2] / "docs" / "telemetry.md").read_text()
     missing = [c.name for c in COLUMNS if f"`{c.name}`" not in doc]
     assert not missing
+
+
+PHYSICAL_KEYS = [
+    ("robot", "body_mass_kg"), ("robot", "tail_mass_kg"), ("robot", "leg_length_m"),
+    ("robot", "tail_length_m"), ("robot", "inertia_ratio"), ("robot", "com_offset_m"),
+    ("robot", "gravity_mps2"), ("leg", "omega_radps"), ("leg", "damping_ratio"),
+    ("boom", "radius_m"), ("boom", "pivot_height_m"), ("torque", "kt_nm_per_a"),
+    ("torque", "motor_stall_nm"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("section,key", PHYSICAL_KEYS)
+def test_missing_physical_constant_is_an_error_not_a_default(tmp_path, section, key):
+    """The profile is the one home of the robot's constants: no code default fills a gap."""
+    lines = DEFAULT_TOML.splitlines(keepends=True)
+    kept, current = [], ""
+    for line in lines:
+        if line.startswith("["):
+            current = line.strip().strip("[]")
+        if current == section and line.split("=")[0].strip() == key:
+            continue
+        kept.append(line)
+    assert len(kept) == len(lines) - 1
+    p = _write(tmp_path, "".join(kept))
+    with pytest.raises(ProfileError) as ei:
+        load_profile(p)
+    msg = str(ei.value)
+    assert p.name in msg and f"{section}.{key}" in msg and "missing" in msg

@@ -12,7 +12,6 @@ from jerboa_lab.model.profile import load_profile
 from jerboa_lab.model.strides import STRIDE_COLUMNS
 from jerboa_lab.sim2d.headless import predict_stride, simulate
 from jerboa_lab.sim2d.model import TrueState
-from jerboa_lab.sim2d.params import SimParams
 
 pytestmark = pytest.mark.slow
 
@@ -26,9 +25,9 @@ SEEDS = range(5)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("target", [None, 0.2, 0.4])
+@pytest.mark.parametrize("target", [None, 0.2, -0.2])
 def test_point_mass_holds_speed(profile, seed, target):
-    """At the default gains, for the default xdot* (0.3 m/s), 0.2 and 0.4 m/s, on seeds 0-4:
+    """At the default gains, for the default xdot* (0.3 m/s), 0.2 and -0.2 m/s, on seeds 0-4:
     every stride after the first 5 within 10 % of the target, and the toe never slips."""
     if target is None:
         target = profile.gains["xdot_star"].default
@@ -54,7 +53,8 @@ def test_point_mass_retargeting(profile):
 def test_vertical_limit_cycle_and_apex_rises_with_k_t(profile):
     apexes = []
     for k_t in (6.0, 7.0, 8.0, 10.0, 12.0):
-        run = simulate(profile, "vertical", n_strides=16, gains={"k_t": k_t})
+        # k_t beyond the profile's bounds too (unclamped): the pump's law, not the envelope
+        run = simulate(profile, "vertical", n_strides=16, gains={"k_t": k_t}, clamp_gains=False)
         st = run.strides
         assert run.fell_at is None and len(st) >= 15
         tail = st.apex_z.to_numpy()[-6:]
@@ -121,24 +121,34 @@ def test_planar_hops_100_strides(profile):
     assert sum(k == "slip" for k, _ in run.events) <= 5  # and the toe holds
 
 
-@pytest.mark.parametrize("aft_m, max_strides", [(0.025, 10), (None, 30)])
-def test_planar_with_com_aft_falls(profile, aft_m, max_strides):
-    """The robot's CoM aft of the hip fails within strides at the same gains: 25 mm aft (the
-    balanced body shifted back), and the robot without its counterweight (the tail alone puts
-    the CoM about 19 mm aft), like the paper's planar robot (about 10 strides)."""
-    balanced = SimParams.from_profile(profile, "planar")
-    if aft_m is None:
-        kw: dict = {"counterbalance": False}
-        expected = (
-            -profile.robot.tail_mass_kg * profile.robot.tail_length_m / balanced.total_mass_kg
-        )
-    else:
-        aft = aft_m * balanced.total_mass_kg / balanced.chassis_mass_kg
-        kw = {"com_offset_m": (balanced.com_offset_m[0] - aft, 0.0)}
-        expected = -aft_m
-    run = simulate(profile, "planar", n_strides=100, max_duration_s=40, **kw)
-    assert run.params.robot_com_offset_m[0] == pytest.approx(expected, abs=2e-4)
-    assert run.fell_at is not None and len(run.strides) < max_strides
+AFT_COM_M = -0.011
+"""The named aft CoM (docs/sim2d.md, 'CoM aft of the hip'): the whole robot's CoM 11 mm aft of
+the hip, tail level, with the pitch graph gain at its lower bound."""
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_planar_with_com_aft_fails_after_about_10_strides(profile, seed):
+    """Like the paper's planar robot (about 10 strides before failing, CoM aft of the hip): the
+    robot's CoM 11 mm aft and k_g at its lower bound fails after 5 to 20 strides on every seed
+    (measured 8, 13, 10, 10 on seeds 0-3: the band is twice that spread), and what ends it is
+    the pitch: the touchdown pitch swings grow until the body pitches nose-down past 0.35 rad
+    (the counterbalanced robot at the same gains hops on: test_envelope)."""
+    from jerboa_lab.sim2d.envelope import _overrides
+
+    gains = {"k_g": profile.gains["k_g"].min}
+    _, over = _overrides(profile, {"com_x_m": AFT_COM_M})
+    run = simulate(profile, "planar", duration_s=20.0, seed=seed, gains=gains, **over)
+    assert run.params.robot_com_offset_m[0] == pytest.approx(AFT_COM_M, abs=1e-9)
+    assert run.fell_at is not None and 5 <= len(run.strides) <= 20
+    td_pitch = np.interp(run.strides.t_td, run.t, run.truth["phi1"])
+    early, late = np.abs(td_pitch[:3]).max(), np.abs(td_pitch[3:]).max()
+    assert late > early + 0.05  # the pitch error grows from stride to stride
+    assert run.truth["phi1"][-1] < -0.35  # and the body falls nose-down
+
+
+def test_planar_with_the_com_over_the_hip_hops_at_the_same_gains(profile):
+    run = simulate(profile, "planar", duration_s=20.0, gains={"k_g": profile.gains["k_g"].min})
+    assert run.fell_at is None and len(run.strides) > 70
 
 
 def test_predict_stride_from_a_touchdown_state(profile):

@@ -213,7 +213,7 @@ def test_sim_serve_reaches_another_process(profile):
 
 
 def test_ground_truth_loads_the_same_from_mcap_and_from_sidecars(tmp_path):
-    from jerboa_lab.cli.sim import load_ground_truth
+    from jerboa_lab.sim2d.tofile import load_ground_truth
 
     tables = {}
     for name in ("t.mcap", "t.asc"):
@@ -233,7 +233,7 @@ def test_ground_truth_loads_the_same_from_mcap_and_from_sidecars(tmp_path):
 
 
 def test_body_options_reach_the_physics_and_the_file(tmp_path):
-    from jerboa_lab.cli.sim import load_ground_truth
+    from jerboa_lab.sim2d.tofile import load_ground_truth
 
     out = tmp_path / "light.log"
     assert main(["sim", "--body", "planar", "--duration", "0.5", "--tail-mass", "0.1",

@@ -132,7 +132,9 @@ def test_kappa_return_map_iterates_like_the_touchdown_velocities(vt):
     kappas = run.chidot_td_mps[1:] / run.chidot_td_mps[:-1]  # -F1(c)/c per stride
     np.testing.assert_allclose(vt.kappa_return_map(kappas[:-1]), kappas[1:], rtol=1e-7)
     np.testing.assert_allclose(vt.velocity_gain_inverse(kappas), run.chidot_td_mps[:-1], rtol=1e-7)
-    assert np.isnan(vt.velocity_gain_inverse(50.0))  # outside the map's range
+    # outside the map's range: below exp(-pi beta / sqrt(1 - beta^2)) ~ 0.68, the gain of a stance
+    # whose pump is saturated (large chidot), whatever k_t (50 is inside it at k_t = 10)
+    assert np.isnan(vt.velocity_gain_inverse(0.1))
     # kappa recovered from the radial TD velocity w2 = -chidot
     np.testing.assert_allclose(kappa_of_w2(-run.chidot_td_mps[:-1], vt), kappas, rtol=1e-9)
 

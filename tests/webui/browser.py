@@ -111,3 +111,40 @@ def text_of(page, pattern: str, timeout_s: float = 60.0) -> str:
         time.sleep(0.5)
     shot = screenshot(page, "failed-" + re.sub(r"\W+", "_", pattern)[:40])
     raise AssertionError(f"page never showed /{pattern}/ (screenshot {shot})")
+
+
+def field(page, label: str):
+    """The input next to a viser label."""
+    import re as _re
+
+    row = page.locator("label", has_text=_re.compile(rf"^{_re.escape(label)}$")).first
+    return row.locator("xpath=../../..").locator("input, textarea").first
+
+
+def button(page, name: str):
+    return page.get_by_role("button", name=name, exact=True)
+
+
+def wait_until(cond, timeout_s: float = 120.0, what: str = "a condition", page=None) -> None:
+    """Poll ``cond()`` until true (a wait on a condition, not a fixed sleep)."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            shot = screenshot(page, "failed-" + re.sub(r"\W+", "_", what)[:40]) if page else None
+            raise AssertionError(f"timed out waiting for {what} (screenshot {shot})")
+        time.sleep(0.1)
+
+
+def wait_text(page, pattern: str, timeout_s: float = 120.0) -> str:
+    """Wait (in the page, polling every 200 ms) until the body text matches a regex; the match.
+
+    The generous timeout is for a page starved of CPU (software WebGL on a loaded 2-core CI
+    machine can block its main thread for many seconds); a passing wait returns at once.
+    """
+    js = "([p]) => { const m = document.body.innerText.match(new RegExp(p)); return m && m[0]; }"
+    try:
+        handle = page.wait_for_function(js, arg=[pattern], polling=200, timeout=timeout_s * 1000)
+    except Exception as e:
+        shot = screenshot(page, "failed-" + re.sub(r"\W+", "_", pattern)[:40])
+        raise AssertionError(f"page never showed /{pattern}/ (screenshot {shot}): {e}") from None
+    return str(handle.json_value())

@@ -32,6 +32,12 @@ def make(profile, **bus_kw):
 GOOD = Caller(1, True, TOKEN)
 
 
+def inside(profile, name: str, frac: float) -> float:
+    """A value of a gain a fraction of the way through its safe bounds (bounds change)."""
+    spec = profile.gains[name]
+    return round(spec.min + frac * (spec.max - spec.min), 6)
+
+
 def test_token_compare():
     assert tokens_equal(TOKEN, TOKEN)
     assert not tokens_equal(None, TOKEN)
@@ -79,42 +85,46 @@ def test_out_of_bounds_refused_at_both_edges(profile):
 
 def test_applied_value_is_the_robots_report(profile):
     bus, ctl = make(profile)
-    r = ctl.set_gain(GOOD, "k_p", 0.2)
-    assert r.outcome is Outcome.APPLIED and r.value_in_force == pytest.approx(0.2)
+    v = inside(profile, "k_p", 0.4)
+    r = ctl.set_gain(GOOD, "k_p", v)
+    assert r.outcome is Outcome.APPLIED and r.value_in_force == pytest.approx(v)
     ((_, name, sig),) = bus.sent
     assert name == "GainSet" and sig["param"] == profile.gains["k_p"].id
-    assert sig["seq"] == r.seq and sig["value"] == 0.2
-    assert ctl.confirmed_gains() == {"k_p": pytest.approx(0.2)}
+    assert sig["seq"] == r.seq and sig["value"] == v
+    assert ctl.confirmed_gains() == {"k_p": pytest.approx(v)}
 
 
 def test_clamped_shows_the_clamped_value(profile):
-    bus, ctl = make(profile, clamp={"k_t": 10.0})
-    r = ctl.set_gain(GOOD, "k_t", 11.5)
+    lim = inside(profile, "k_t", 0.5)  # the robot's own (tighter) limit
+    bus, ctl = make(profile, clamp={"k_t": lim})
+    r = ctl.set_gain(GOOD, "k_t", inside(profile, "k_t", 0.9))
     assert r.outcome is Outcome.CLAMPED
-    assert r.value_in_force == 10.0 and "10" in r.message
-    assert ctl.confirmed_gains()["k_t"] == 10.0
+    assert r.value_in_force == lim and f"{lim:g}" in r.message
+    assert ctl.confirmed_gains()["k_t"] == lim
 
 
 def test_rejected_leaves_the_previous_confirmed_gain(profile):
     bus, ctl = make(profile, require_armed=True)
     bus.armed = True
-    assert ctl.set_gain(GOOD, "k", 20.0).outcome is Outcome.APPLIED
+    first = inside(profile, "k", 0.25)
+    assert ctl.set_gain(GOOD, "k", first).outcome is Outcome.APPLIED
     bus.armed = False
-    r = ctl.set_gain(GOOD, "k", 30.0)
+    r = ctl.set_gain(GOOD, "k", inside(profile, "k", 0.75))
     assert r.outcome is Outcome.REJECTED and "not armed" in r.message
-    assert ctl.confirmed_gains()["k"] == 20.0
+    assert ctl.confirmed_gains()["k"] == first
 
 
 def test_no_answer_after_timeout_and_late_ack_still_updates_in_force(profile):
     bus, ctl = make(profile, delay_s=0.5)
     t0 = time.monotonic()
-    r = ctl.set_gain(GOOD, "k_g", 50.0)
+    v = inside(profile, "k_g", 0.6)
+    r = ctl.set_gain(GOOD, "k_g", v)
     waited = time.monotonic() - t0
     assert r.outcome is Outcome.NO_ANSWER and r.sent
     assert 0.19 <= waited < 0.45  # gave up at the 200 ms timeout, not at the late answer
     assert "k_g" not in ctl.confirmed_gains()
     time.sleep(0.5)
-    assert ctl.confirmed_gains()["k_g"] == 50.0  # the robot's late report is what is in force
+    assert ctl.confirmed_gains()["k_g"] == v  # the robot's late report is what is in force
 
 
 def test_ack_with_wrong_seq_is_not_matched(profile):
@@ -125,7 +135,8 @@ def test_ack_with_wrong_seq_is_not_matched(profile):
 
 def test_seq_increments_and_wraps(profile):
     bus, ctl = make(profile)
-    seqs = [ctl.set_gain(GOOD, "k_t", 8.0).seq for _ in range(300)]
+    v = inside(profile, "k_t", 0.5)
+    seqs = [ctl.set_gain(GOOD, "k_t", v).seq for _ in range(300)]
     assert seqs[:3] == [1, 2, 3]
     assert all(s is not None and 0 <= s <= 255 for s in seqs)
     assert seqs[255] == 0 and seqs[256] == 1
@@ -135,12 +146,13 @@ def test_rate_limit(profile):
     bus = FakeRobotBus(profile)
     now = [100.0]
     ctl = ControlPath(bus, profile, TOKEN, min_apply_interval_s=0.2, clock=lambda: now[0])
-    assert ctl.set_gain(GOOD, "k_t", 8.5).outcome is Outcome.APPLIED
+    a, b = inside(profile, "k_t", 0.3), inside(profile, "k_t", 0.6)
+    assert ctl.set_gain(GOOD, "k_t", a).outcome is Outcome.APPLIED
     now[0] += 0.05
-    r = ctl.set_gain(GOOD, "k_t", 9.0)
+    r = ctl.set_gain(GOOD, "k_t", b)
     assert r.outcome is Outcome.REFUSED and "fast" in r.message
     now[0] += 0.2
-    assert ctl.set_gain(GOOD, "k_t", 9.0).outcome is Outcome.APPLIED
+    assert ctl.set_gain(GOOD, "k_t", b).outcome is Outcome.APPLIED
     assert bus.count("GainSet") == 2
 
 

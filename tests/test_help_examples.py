@@ -1,0 +1,214 @@
+"""Every example in every ``jerboa-lab COMMAND --help`` runs to completion (with the robot hopping).
+
+The examples are read from the help texts themselves (lines starting ``jerboa-lab``, with ``\\``
+continuations joined, ``# comments`` dropped, ``&&`` chains split), so a new example is tested
+the day it is written: an example no rule below knows fails the test. Each runs in its own
+temporary folder holding the inputs the examples name (run.mcap, capture.asc, logs/, ...),
+made once from the simulator; durations are bounded (``--duration``/``--seconds`` at most a few
+seconds, envelope runs at 3 s a point) and servers get a free port. Live commands (demo,
+dashboard, sim on a bus) run with ``--duration`` and must exit 0; the socketcand clients
+(dashboard, record, calibrate) run against a simulated robot served on a free port. Every
+``sim -o FILE`` example is checked in its ground truth: strides hopped and no fall.
+
+Skipped, each with its reason in the test report (pytest -rs):
+- examples on a real interface (socketcan:can0, pcan:...): no CAN hardware in CI;
+- ``--dask tcp://...``: needs a Dask scheduler running at that address;
+- ``jerboa-lab bench``: runs the benchmarks and rewrites docs/benchmarks.md (benchmarks are
+  run on purpose, never from the tests).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import shlex
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from jerboa_lab.cli import COMMANDS, main
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+MAX_S = 4.0
+"""Longest simulated/recorded duration an example is allowed here (s)."""
+
+SKIPS: list[tuple[str, str]] = [
+    (r"socketcan:|pcan:", "needs CAN hardware (a real interface); no bus in CI"),
+    (r"--dask tcp://", "needs a Dask scheduler running at that address"),
+    (r"^bench\b", "runs every benchmark and rewrites docs/benchmarks.md: benchmarks are run on "
+                  "purpose (bench/run.py), never from the tests"),
+]  # fmt: skip
+CLIENTS = r"socketcand:127\.0\.0\.1:(\d+)"
+"""Examples that connect to a served simulated robot: the test serves one on a free port."""
+def help_text(command: str) -> str:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as ei:
+        main([command, "--help"])
+    assert ei.value.code == 0
+    return out.getvalue()
+
+
+def examples(text: str) -> list[str]:
+    """The ``jerboa-lab ...`` commands of a help text, without the program name."""
+    lines = text.splitlines()
+    out: list[str] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i].strip()
+        i += 1
+        if not line.startswith("jerboa-lab "):
+            continue
+        while line.endswith("\\") and i < len(lines):
+            line = line[:-1].rstrip() + " " + lines[i].strip()
+            i += 1
+        line = re.sub(r"\s+#.*$", "", line)  # a trailing comment
+        for part in line.split("&&"):
+            part = part.strip()
+            if part.startswith("jerboa-lab "):
+                out.append(part[len("jerboa-lab ") :])
+    return out
+
+
+ALL = sorted({(c, e) for c in COMMANDS for e in examples(help_text(c))}, key=str)
+
+
+def test_every_command_has_examples_and_every_example_a_rule():
+    """Every command shows how to use it, and each example is run below or skipped by a rule
+    (SKIPS) with its reason: there is no third way."""
+    with_examples = {c for c, _ in ALL}
+    assert with_examples == set(COMMANDS), set(COMMANDS) - with_examples
+    assert all(e.split()[0] in COMMANDS for _, e in ALL)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cli(args: list[str], cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run(
+        [sys.executable, "-m", "jerboa_lab", *args],
+        cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env,
+    )  # fmt: skip
+
+
+def _ok(r: subprocess.CompletedProcess) -> None:
+    assert r.returncode == 0, f"exit {r.returncode}\n{r.stderr[-3000:]}"
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> Path:
+    """Every input file an example names, made once from the simulator."""
+    d = tmp_path_factory.mktemp("inputs")
+    for body, name in (("planar", "run.mcap"), ("point-mass", "point-mass.mcap"),
+                       ("vertical", "vertical.mcap"), ("planar", "planar.mcap")):  # fmt: skip
+        _ok(_cli(["sim", "--body", body, "--duration", "4", "-o", name, "--no-progress"], d))
+    shutil.copy(d / "run.mcap", d / "session.mcap")
+    data = (d / "run.mcap").read_bytes()  # a recording cut short, as by a killed recorder
+    (d / "killed.mcap").write_bytes(data[: int(len(data) * 0.6)])
+    _ok(_cli(["convert", "run.mcap", "-o", "run.log"], d))
+    _ok(_cli(["convert", "run.mcap", "-o", "capture.asc"], d))
+    _ok(_cli(["sim", "--still", "--duration", "5", "-o", "fixture.mcap", "--no-progress"], d))
+    for sub in ("logs", "day2", "archive/2026"):
+        (d / sub).mkdir(parents=True)
+    shutil.copy(d / "run.mcap", d / "logs" / "run.mcap")
+    shutil.copy(d / "vertical.mcap", d / "logs" / "vertical.mcap")
+    shutil.copy(d / "run.log", d / "archive" / "2026" / "run.log")
+    shutil.copy(d / "point-mass.mcap", d / "day2" / "run.mcap")
+    shutil.copy(ROOT / "examples" / "decoded-signals.mcap", d / "bag.mcap")
+    shutil.copy(ROOT / "examples" / "mapping-decoded.toml", d / "map.toml")
+    _ok(_cli(["profile", "--export", "exported"], d))
+    toml = next((d / "exported").glob("*.toml"))
+    for f in (d / "exported").iterdir():
+        shutil.copy(f, d / (("my-robot" + f.suffix) if f == toml else f.name))
+    from tests.analysis.test_inertia_cli import hang_log
+
+    hang_log(d / "hang.log", seconds=14.0)
+    _ok(_cli(["convert", "hang.log", "-o", "hang.mcap"], d))
+    return d
+
+
+def _bounded(args: list[str], port: int) -> list[str]:
+    """Durations capped at MAX_S (envelope: 3 s a point), fixed ports replaced by ``port``."""
+    out = list(args)
+    cmd = out[0]
+    for flag in ("--duration", "--seconds"):
+        if flag in out:
+            i = out.index(flag) + 1
+            cap = 3.0 if cmd == "envelope" else MAX_S
+            out[i] = f"{min(float(out[i]), cap):g}"
+    live = cmd in ("demo", "dashboard") or (cmd == "sim" and "-o" not in out)
+    if live and "--duration" not in out:
+        out += ["--duration", f"{MAX_S:g}"]
+    if cmd in ("demo", "dashboard"):
+        if "--port" in out:
+            out[out.index("--port") + 1] = str(_free_port())
+        else:
+            out += ["--port", str(_free_port())]
+    out = [re.sub(r"127\.0\.0\.1:\d+", f"127.0.0.1:{port}", a) for a in out]
+    return out
+
+
+@pytest.mark.parametrize("command,example", ALL, ids=[e for _, e in ALL])
+def test_help_example_runs(inputs, tmp_path, command, example):
+    for pattern, reason in SKIPS:
+        if re.search(pattern, example):
+            pytest.skip(f"{command} --help example '{example}': {reason}")
+    for f in inputs.iterdir():  # the inputs, fresh for each example (outputs never clash)
+        (shutil.copytree if f.is_dir() else shutil.copy)(f, tmp_path / f.name)
+    args = shlex.split(example)
+    port = _free_port()
+    server = None
+    if re.search(CLIENTS, example) and args[0] != "sim":
+        server = subprocess.Popen(
+            [sys.executable, "-m", "jerboa_lab", "sim", "--serve", f"127.0.0.1:{port}",
+             "--armed", "--no-heartbeat", "--duration", "60"],
+            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )  # fmt: skip
+        _wait_for_port(port, server)
+    try:
+        r = _cli(_bounded(args, port), tmp_path)
+    finally:
+        if server is not None:
+            server.terminate()
+            server.wait(timeout=30)
+    _ok(r)
+    if args[0] == "sim" and "-o" in args:
+        _check_hopping(tmp_path / args[args.index("-o") + 1], still="--still" in args)
+
+
+def _wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise AssertionError(f"the simulated robot did not serve on port {port}")
+
+
+def _check_hopping(path: Path, still: bool) -> None:
+    """The file's ground truth: a hopping robot (strides, no fall), or a still one at rest."""
+    from jerboa_lab.sim2d.tofile import load_ground_truth
+
+    if still:  # --still: the calibration pose, the robot held still on purpose
+        return
+    truth = load_ground_truth(path)
+    assert "fall" not in set(truth["events"]["kind"]), f"{path.name}: the robot fell"
+    duration = float(truth["state"]["t_s"].iloc[-1])
+    assert duration > 0.9 * MAX_S, f"{path.name}: only {duration:.1f} s"
+    # hopping: a stride every 0.25 s or so (stance ~0.11 s, flight ~0.13 s); at least one per 0.4 s
+    assert len(truth["strides"]) >= 2.5 * duration - 2, (path.name, len(truth["strides"]))
