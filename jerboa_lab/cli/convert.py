@@ -30,7 +30,7 @@ examples:
   jerboa-lab convert run.mcap -o run.log                    # for can-utils (canplayer -I run.log)
   jerboa-lab convert run.mcap -o run.parquet                # telemetry for pandas/duckdb
   jerboa-lab convert run.mcap -o run.mat                    # telemetry for MATLAB
-  jerboa-lab convert run.mcap --ros2 -o bag.mcap            # a ROS 2 bag (rosbags, ros2 bag)
+  jerboa-lab convert run.mcap --ros2 -o run-ros2.mcap       # a ROS 2 bag (rosbags, ros2 bag)
   jerboa-lab convert bag.mcap --mapping map.toml -o bag.csv # an MCAP of decoded signals
 """
 

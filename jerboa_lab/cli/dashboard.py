@@ -53,6 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from jerboa_lab.cli import simbridge
     from jerboa_lab.errors import ConfigError
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.webui.session import DashboardSession
@@ -109,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
             port=args.port,
             token=args.token,
             compare_paths=args.compare,
+            simulator=simbridge.run_simulation,
+            predictor=simbridge.predict_stride,
         ).start()
         fox = start_foxglove(args, profile, feed)
         session.announce(sys.stdout, [*extra, *fox[2]])

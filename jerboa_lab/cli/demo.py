@@ -76,6 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from jerboa_lab.cli import simbridge
     from jerboa_lab.errors import ConfigError
     from jerboa_lab.ingest.livebus import LiveBusSource
     from jerboa_lab.model.frames import Body
@@ -124,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
             port=args.port,
             token=args.token,
             label="Jerboa Lab demo",
+            simulator=simbridge.run_simulation,
+            predictor=simbridge.predict_stride,
         ).start()
         fox = start_foxglove(args, profile, src)
         # The robot starts armed in flight (a disarmed robot just falls over), and the app arms

@@ -311,9 +311,12 @@ def figure(table: Any, axes: Sequence[str], title: str = "") -> Any:
     if not 1 <= len(axes) <= 2:
         raise ConfigError("the envelope figure draws one or two varied quantities")
     vertical = bool(len(table)) and (table["body"] == Body.VERTICAL.label).all()
+    no_pitch = not np.isfinite(table["pitch_drift_rad_per_stride"].to_numpy(float)).any()
     panels = [
         ("spectral_radius_vertical", "spectral radius, vertical map")
         if vertical and col == "spectral_radius"
+        else ("apex_z_m", "apex height of the hip (m)")
+        if no_pitch and col == "pitch_drift_rad_per_stride"  # pitch locked: nothing to drift
         else (col, label)
         for col, label in PANELS
     ]

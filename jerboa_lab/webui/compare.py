@@ -333,33 +333,11 @@ class SimRequest:
         return f"sim {self.body} tail {self.tail_mass_kg * 1000:.0f} g"
 
 
-def run_simulation(req: SimRequest, profile: Profile) -> Any:
-    """Headless run -> bus frames -> telemetry (the same path a recording takes)."""
-    from jerboa_lab.model.convert import frames_to_telemetry
-    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock
-    from jerboa_lab.sim2d.headless import simulate
-
-    run = simulate(
-        profile,
-        req.body,
-        n_strides=int(req.n_strides),
-        gains=dict(req.gains),
-        seed=req.seed,
-        max_duration_s=max(5.0, 1.0 * req.n_strides),
-        **req.overrides(profile),
-    )
-    gen = FrameGenerator(profile, req.body, t0_unix=time.time())
-    frames = gen.frames(TickBlock.from_simrun(run), gains=run.gains)
-    tel = frames_to_telemetry(frames, profile, source=req.label)
-    tel.meta.extra.update({"body": Body.parse(req.body).label, "tail_mass_kg": req.tail_mass_kg})
-    return tel
-
-
-def _child(req: SimRequest, profile_path: str, q: Any) -> None:
+def _child(runner: Any, req: SimRequest, profile_path: str, q: Any) -> None:
     try:
         from jerboa_lab.model.profile import load_profile
 
-        q.put(("ok", run_simulation(req, load_profile(profile_path))))
+        q.put(("ok", runner(req, load_profile(profile_path))))
     except Exception as e:  # sent back as a message for the panel
         q.put(("error", f"{type(e).__name__}: {e}"))
 
@@ -367,11 +345,11 @@ def _child(req: SimRequest, profile_path: str, q: Any) -> None:
 class SimJob:
     """A cancellable simulation in a child process, with an estimated progress."""
 
-    def __init__(self, req: SimRequest, profile: Profile) -> None:
+    def __init__(self, req: SimRequest, profile: Profile, runner: Any) -> None:
         ctx = mp.get_context("spawn")
         self.req = req
         self.q = ctx.Queue()
-        self.proc = ctx.Process(target=_child, args=(req, str(profile.path), self.q), daemon=True)
+        self.proc = ctx.Process(target=_child, args=(runner, req, str(profile.path), self.q), daemon=True)
         self.t0 = time.monotonic()
         self.expected_s = 1.5 + req.n_strides * STRIDE_S_ESTIMATE / SIM_SPEED_ESTIMATE
         self.proc.start()
@@ -412,7 +390,12 @@ class CompareView:
     """The Compare and Simulate tabs (shared views; actions need a trusted, unlocked browser)."""
 
     def __init__(
-        self, app: Any, profile: Profile, *, paths: Sequence[str | Path] = (), simulate: bool = True
+        self,
+        app: Any,
+        profile: Profile,
+        *,
+        paths: Sequence[str | Path] = (),
+        simulate: Any = None,
     ) -> None:
         self.app = app
         self.profile = profile
@@ -432,7 +415,8 @@ class CompareView:
             self.status_md = gui.add_markdown("*no recordings loaded*")
             self.figure = gui.add_image(np.full((225, 750, 3), 255, np.uint8), format="png")
             self.summary_md = gui.add_markdown("")
-        if simulate:
+        self._runner = simulate  # (SimRequest, Profile) -> Telemetry, from the CLI; None: no panel
+        if simulate is not None:
             with self.panel.add_tab("Simulate"):
                 self.sim_body = gui.add_dropdown("Body", ("point-mass", "vertical", "planar"))
                 self.sim_n = gui.add_number("Strides", 10, min=1, max=200, step=1)
@@ -573,7 +557,7 @@ class CompareView:
             self.sim_md.content = "a simulation is already running"
             return
         req = self._request()
-        self.job = SimJob(req, self.profile)
+        self.job = SimJob(req, self.profile, self._runner)
         self.sim_cancel.disabled = False
         self.sim_run.disabled = True
         self.sim_progress.visible = True

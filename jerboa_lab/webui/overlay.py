@@ -1,6 +1,7 @@
 """The simulator overlay: at each touchdown, predict the coming stride from the measured state.
 
-The simulator (``sim2d.headless.predict_stride``) is started from the measured touchdown state
+The simulator (a ``predictor`` callable the CLI passes in: ``cli.simbridge.predict_stride``; the
+web UI never imports ``sim2d``) is started from the measured touchdown state
 with the gains in force; its ghost is drawn over the measured robot while the stride lasts, and
 once the measured stride is in the stride table the per-stride error (measured − predicted apex
 height, mean speed, κ and next TD angle) is plotted. Predictions run on one worker thread; a
@@ -45,10 +46,9 @@ def touchdowns(tel: Any) -> np.ndarray:
     return np.flatnonzero((mode[1:] == 1) & (mode[:-1] == 2)) + 1
 
 
-def state_at(tel: Any, i: int, profile: Profile) -> Any:
-    """The measured state at sample ``i`` as a simulator TrueState (touchdown: toe on ground)."""
-    from jerboa_lab.sim2d.model import TrueState
-
+def state_at(tel: Any, i: int, profile: Profile) -> dict[str, Any]:
+    """The measured state at sample ``i``, named as the simulator's TrueState fields (touchdown:
+    toe on the ground), for the predictor."""
     c = tel.columns
     rho = profile.robot.leg_length_m
     th_s = float(c["theta1_rad"][i] + c["phi1_rad"][i])
@@ -59,7 +59,7 @@ def state_at(tel: Any, i: int, profile: Profile) -> Any:
         v = float(c[name][i])
         return v if math.isfinite(v) else 0.0
 
-    return TrueState(
+    return dict(
         t=0.0,
         x=0.0,
         z=z,
@@ -81,7 +81,7 @@ def state_at(tel: Any, i: int, profile: Profile) -> Any:
 class Overlay:
     """Touchdown-triggered stride predictions and their errors against the measured strides."""
 
-    def __init__(self, profile: Profile, predictor: Any = None) -> None:
+    def __init__(self, profile: Profile, predictor: Any) -> None:
         self.profile = profile
         self._predict = predictor
         self.predictions: list[Prediction] = []
@@ -92,10 +92,6 @@ class Overlay:
         self.last_error: str | None = None
 
     def _predictor(self) -> Any:
-        if self._predict is None:
-            from jerboa_lab.sim2d.headless import predict_stride
-
-            self._predict = predict_stride
         return self._predict
 
     def submit(self, tel: Any) -> bool:

@@ -35,7 +35,11 @@ class DashboardSession:
     token: str | None = None
     overlay: bool = True
     compare_paths: Sequence[str | Path] = ()
-    simulate_panel: bool = True
+    simulator: Any = None
+    """(SimRequest, Profile) -> Telemetry for Compare's Simulate tab (``cli.simbridge``); None:
+    no Simulate tab. The web UI never imports ``sim2d``: the CLI passes the simulator in."""
+    predictor: Any = None
+    """(Profile, state, gains, Body) -> SimRun for the overlay's ghost; None: no overlay."""
     label: str = "Jerboa Lab"
     closers: list[Callable[[], None]] = field(default_factory=list)
 
@@ -66,7 +70,7 @@ class DashboardSession:
                 status=lambda: holder["dash"].status() if "dash" in holder else (None, None),
             )
             self.closers.append(self.app.stop)
-            ov = Overlay(self.profile) if self.overlay else None
+            ov = Overlay(self.profile, self.predictor) if self.overlay and self.predictor else None
             self.dashboard = Dashboard(self.app, self.feed, self.profile, overlay=ov)
             self.closers.append(self.dashboard.stop)  # safe before start: stops what started
             holder["dash"] = self.dashboard
@@ -78,7 +82,7 @@ class DashboardSession:
             from jerboa_lab.webui.compare import CompareView
 
             self.compare = CompareView(
-                self.app, self.profile, paths=self.compare_paths, simulate=self.simulate_panel
+                self.app, self.profile, paths=self.compare_paths, simulate=self.simulator
             )
             self.closers.append(self.compare.stop)
             self.dashboard.start()

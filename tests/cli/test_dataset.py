@@ -45,7 +45,9 @@ def test_same_name_in_two_folders_keeps_both_runs(runs, tmp_path, capsys) -> Non
         assert (rows["source_path"] == str(path.resolve())).all()
         assert (rows["source_sha256"] == file_sha256(path)).all()
         pd.testing.assert_series_equal(
-            rows["t_td"].reset_index(drop=True), alone["t_td"].reset_index(drop=True)
+            rows["t_td"].reset_index(drop=True),
+            alone["t_td"].reset_index(drop=True),
+            check_dtype=False,  # Parquet is nullable (Float64), the in-memory table float64
         )
     man = json.loads((ds / MANIFEST).read_text())
     assert {v["source_path"] for v in man["partitions"].values()} == {
@@ -102,7 +104,7 @@ def test_a_failed_write_leaves_the_old_partition(runs, tmp_path, monkeypatch) ->
         Path(path).write_bytes(b"PAR1 half a file")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(pd.DataFrame, "to_parquet", dies)
+    monkeypatch.setattr("pyarrow.parquet.write_table", dies)  # the partition writer
     with pytest.raises(OSError):
         write_dataset(ds, [res])
     assert part.read_bytes() == old

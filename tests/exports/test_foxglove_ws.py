@@ -26,13 +26,13 @@ from jerboa_lab.webui.server import free_port
 SUBPROTOCOL = "foxglove.sdk.v1"
 
 
-def _start_demo(tmp_path, fox_port: int):
+def _start_demo(tmp_path, fox_port: int, extra: tuple[str, ...] = ()):
     log_path = tmp_path / "demo.log"
     with open(log_path, "w") as log:
         proc = subprocess.Popen(
             [sys.executable, "-m", "jerboa_lab", "demo", "--foxglove", "--foxglove-port",
              str(fox_port), "--port", str(free_port()), "--no-record", "--body", "planar",
-             "--duration", "120"],
+             "--no-arm", "--duration", "120", *extra],
             stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
@@ -111,15 +111,22 @@ def test_demo_serves_the_channels_read_only_over_the_foxglove_websocket(tmp_path
             ok = [m for m in rows if m.valid]
             assert len(ok) > 100
             rho_l = profile.robot.leg_length_m
-            for m in ok:  # SI and self-consistent: the robot is hopping on its boom
+            for m in ok:  # SI and self-consistent (the disarmed robot rests on its boom)
                 assert 0.0 < m.z_m < 0.5 and 0.0 < m.leg_length_m <= rho_l
                 assert m.theta_s_rad == m.theta1_rad + m.phi1_rad
-            assert any(m.leg_length_m < rho_l - 0.005 for m in ok)  # it does land
             chain = {
                 (tr.parent_frame_id, tr.child_frame_id) for _, m in got[2] for tr in m.transforms
             }
             assert chain == {("world", "boom"), ("boom", "body"), ("body", "leg"), ("leg", "toe"),
                              ("body", "tail")}  # fmt: skip
+            # across channels: each transform's hip height is its telemetry row's z_m
+            by_time = {t: m for t, m in got[1]}
+            both = [(by_time[t], m) for t, m in got[2] if t in by_time]
+            assert len(both) >= 5
+            for row, tfm in both:
+                tr = {x.child_frame_id: x.translation for x in tfm.transforms}
+                assert tr["boom"].z + tr["body"].z == pytest.approx(row.z_m, abs=1e-12)
+                assert tr["toe"].z == -row.leg_length_m
             ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [1, 2]}))
             # a client trying to publish is refused (no clientPublish capability)
             ws.send(json.dumps({"op": "advertise", "channels": [
@@ -134,5 +141,7 @@ def test_demo_serves_the_channels_read_only_over_the_foxglove_websocket(tmp_path
                 status is not None and status["level"] == 2 and "clientPublish" in status["message"]
             )
     finally:
-        stop_process(proc)
-    assert proc.returncode == 0, log_path.read_text()
+        stop_process(proc)  # SIGTERM: the CLI shuts down cleanly and says "interrupted"
+    out = log_path.read_text()
+    assert proc.returncode == 130 and "interrupted" in out, out  # docs/cli.md: 130 interrupted
+    assert "Traceback" not in out and "internal error" not in out, out

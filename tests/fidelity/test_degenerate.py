@@ -23,12 +23,8 @@ def test_compare_uses_the_clis_kinematic_events_and_says_so(profile) -> None:
     """Issue item 8: the dashboard's Compare cuts strides with the kinematic events by default,
     as ``jerboa-lab strides`` does, so both give the same kappa, and its summary names them."""
     from jerboa_lab.analysis.strides import analyze
-    from jerboa_lab.webui.compare import (
-        SimRequest,
-        entry_from_telemetry,
-        run_simulation,
-        summary_markdown,
-    )
+    from jerboa_lab.cli.simbridge import run_simulation
+    from jerboa_lab.webui.compare import SimRequest, entry_from_telemetry, summary_markdown
 
     tel = run_simulation(SimRequest(body="point-mass", n_strides=12), profile)
     e = entry_from_telemetry(tel, profile, "a")

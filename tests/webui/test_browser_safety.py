@@ -61,7 +61,8 @@ class FeedWithStats:
 def lab():
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.webui.app import LabApp
-    from jerboa_lab.webui.compare import SimRequest, run_simulation
+    from jerboa_lab.cli.simbridge import run_simulation
+    from jerboa_lab.webui.compare import SimRequest
     from jerboa_lab.webui.control import ControlPath
     from jerboa_lab.webui.dashboard import Dashboard
     from jerboa_lab.webui.replay import ReplayFeed
@@ -78,7 +79,9 @@ def lab():
     ctl = ControlPath(bus, profile, web.token).start()
     holder: list = []
     app = LabApp(web, profile, ctl, status=lambda: holder[0].status() if holder else (None, None))
-    dash = Dashboard(app, feed, profile, overlay=None).start()
+    # 5 page updates a second, not 25: this is about the controls, and a CPU-starved browser
+    # (software WebGL on two busy cores) then keeps up
+    dash = Dashboard(app, feed, profile, overlay=None, rate_hz=5.0).start()
     holder.append(dash)
     try:
         yield profile, web, bus, ctl

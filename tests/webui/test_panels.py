@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from jerboa_lab.cli.simbridge import predict_stride, run_simulation
 from jerboa_lab.model.profile import load_profile
 from jerboa_lab.webui.compare import (
     Entry,
@@ -16,7 +18,6 @@ from jerboa_lab.webui.compare import (
     entry_from_telemetry,
     group_key,
     groups_of,
-    run_simulation,
     summary_markdown,
 )
 from jerboa_lab.webui.overlay import Overlay, state_at, touchdowns
@@ -44,7 +45,7 @@ def test_touchdowns_are_flight_to_stance_edges(sim_tel):
 
 def test_state_at_touchdown_puts_the_toe_on_the_ground(sim_tel, profile):
     i = int(touchdowns(sim_tel)[3])
-    s = state_at(sim_tel, i, profile)
+    s = SimpleNamespace(**state_at(sim_tel, i, profile))
     th_s = s.theta1 + s.phi1
     assert s.in_contact and s.theta2 <= profile.robot.leg_length_m
     assert s.z - s.theta2 * math.cos(th_s) == pytest.approx(0.0, abs=1e-9)
@@ -54,7 +55,7 @@ def test_state_at_touchdown_puts_the_toe_on_the_ground(sim_tel, profile):
 
 def test_overlay_predicts_the_simulators_own_stride(sim_tel, profile):
     """Predicting a simulated robot from its own touchdown state must be close to what it did."""
-    ov = Overlay(profile)
+    ov = Overlay(profile, predict_stride)
     part = sim_tel.slice(0, int(touchdowns(sim_tel)[6]) + 1)
     assert ov.submit(part)
     deadline = time.monotonic() + 60
