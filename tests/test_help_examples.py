@@ -1,11 +1,12 @@
 """Every example in every ``jerboa-lab COMMAND --help`` runs to completion (with the robot hopping).
 
 The examples are read from the help texts themselves (lines starting ``jerboa-lab``, with ``\\``
-continuations joined, ``# comments`` dropped, ``&&`` chains split), so a new example is tested
+continuations joined, ``# comments`` dropped, ``&&`` chains run in order), so a new example is tested
 the day it is written: an example no rule below knows fails the test. Each runs in its own
 temporary folder holding the inputs the examples name (run.mcap, capture.asc, logs/, ...),
 made once from the simulator; durations are bounded (``--duration``/``--seconds`` at most a few
-seconds, envelope runs at 3 s a point) and servers get a free port. Live commands (demo,
+seconds, envelope runs at 2 s a point, fidelity at 8 s) and servers get a free port; an output an
+example writes is removed from its folder first, and ``> FILE`` redirects stdout. Live commands (demo,
 dashboard, sim on a bus) run with ``--duration`` and must exit 0; the socketcand clients
 (dashboard, record, calibrate) run against a simulated robot served on a free port. Every
 ``sim -o FILE`` example is checked in its ground truth: strides hopped and no fall.
@@ -38,8 +39,11 @@ from jerboa_lab.cli import COMMANDS, main
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
-MAX_S = 4.0
+MAX_S = 3.0
 """Longest simulated/recorded duration an example is allowed here (s)."""
+CAPS = {"envelope": 2.0, "fidelity": 8.0}
+"""Other caps: envelope seconds a point; fidelity needs 8 s (3 s settling + strides to fit)."""
+OUTPUT_FLAGS = ("-o", "--output", "--rrd", "--record", "--safe-json")
 
 SKIPS: list[tuple[str, str]] = [
     (r"socketcan:|pcan:", "needs CAN hardware (a real interface); no bus in CI"),
@@ -49,6 +53,8 @@ SKIPS: list[tuple[str, str]] = [
 ]  # fmt: skip
 CLIENTS = r"socketcand:127\.0\.0\.1:(\d+)"
 """Examples that connect to a served simulated robot: the test serves one on a free port."""
+
+
 def help_text(command: str) -> str:
     out = io.StringIO()
     with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as ei:
@@ -71,10 +77,9 @@ def examples(text: str) -> list[str]:
             line = line[:-1].rstrip() + " " + lines[i].strip()
             i += 1
         line = re.sub(r"\s+#.*$", "", line)  # a trailing comment
-        for part in line.split("&&"):
-            part = part.strip()
-            if part.startswith("jerboa-lab "):
-                out.append(part[len("jerboa-lab ") :])
+        parts = [p.strip() for p in line.split("&&")]  # a chain runs in order, in one folder
+        if all(p.startswith("jerboa-lab ") for p in parts):
+            out.append(" && ".join(p[len("jerboa-lab ") :] for p in parts))
     return out
 
 
@@ -86,7 +91,7 @@ def test_every_command_has_examples_and_every_example_a_rule():
     (SKIPS) with its reason: there is no third way."""
     with_examples = {c for c, _ in ALL}
     assert with_examples == set(COMMANDS), set(COMMANDS) - with_examples
-    assert all(e.split()[0] in COMMANDS for _, e in ALL)
+    assert all(p.split()[0] in COMMANDS for _, e in ALL for p in e.split(" && "))
 
 
 def _free_port() -> int:
@@ -113,7 +118,7 @@ def inputs(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("inputs")
     for body, name in (("planar", "run.mcap"), ("point-mass", "point-mass.mcap"),
                        ("vertical", "vertical.mcap"), ("planar", "planar.mcap")):  # fmt: skip
-        _ok(_cli(["sim", "--body", body, "--duration", "4", "-o", name, "--no-progress"], d))
+        _ok(_cli(["sim", "--body", body, "--duration", "3", "-o", name, "--no-progress"], d))
     shutil.copy(d / "run.mcap", d / "session.mcap")
     data = (d / "run.mcap").read_bytes()  # a recording cut short, as by a killed recorder
     (d / "killed.mcap").write_bytes(data[: int(len(data) * 0.6)])
@@ -136,17 +141,18 @@ def inputs(tmp_path_factory) -> Path:
 
     hang_log(d / "hang.log", seconds=14.0)
     _ok(_cli(["convert", "hang.log", "-o", "hang.mcap"], d))
+    _ok(_cli(["catalog", "logs", "-o", "lab.duckdb", "--no-progress"], d))  # the one to query
     return d
 
 
 def _bounded(args: list[str], port: int) -> list[str]:
-    """Durations capped at MAX_S (envelope: 3 s a point), fixed ports replaced by ``port``."""
+    """Durations capped at MAX_S (or CAPS), fixed ports replaced by ``port``."""
     out = list(args)
     cmd = out[0]
     for flag in ("--duration", "--seconds"):
         if flag in out:
             i = out.index(flag) + 1
-            cap = 3.0 if cmd == "envelope" else MAX_S
+            cap = CAPS.get(cmd, MAX_S)
             out[i] = f"{min(float(out[i]), cap):g}"
     live = cmd in ("demo", "dashboard") or (cmd == "sim" and "-o" not in out)
     if live and "--duration" not in out:
@@ -165,28 +171,47 @@ def test_help_example_runs(inputs, tmp_path, command, example):
     for pattern, reason in SKIPS:
         if re.search(pattern, example):
             pytest.skip(f"{command} --help example '{example}': {reason}")
-    for f in inputs.iterdir():  # the inputs, fresh for each example (outputs never clash)
+    for f in inputs.iterdir():  # the inputs, fresh for each example
         (shutil.copytree if f.is_dir() else shutil.copy)(f, tmp_path / f.name)
-    args = shlex.split(example)
     port = _free_port()
     server = None
-    if re.search(CLIENTS, example) and args[0] != "sim":
+    if re.search(CLIENTS, example) and not example.startswith("sim "):
+        # a simulated robot served for the client: hopping, or (calibrate) disarmed and lying
+        # still on the ground once it has collapsed there
+        armed = [] if example.startswith("calibrate") else ["--armed", "--no-heartbeat"]
         server = subprocess.Popen(
             [sys.executable, "-m", "jerboa_lab", "sim", "--serve", f"127.0.0.1:{port}",
-             "--armed", "--no-heartbeat", "--duration", "60"],
+             *armed, "--duration", "90"],
             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
             env={**os.environ, "PYTHONPATH": str(ROOT)},
         )  # fmt: skip
         _wait_for_port(port, server)
+        if not armed:
+            time.sleep(4.0)  # it falls over and comes to rest first
     try:
-        r = _cli(_bounded(args, port), tmp_path)
+        for part in example.split(" && "):
+            args = shlex.split(part)
+            stdout_to = None
+            if ">" in args:  # a shell redirection of stdout
+                i = args.index(">")
+                args, stdout_to = args[:i], args[i + 1]
+            for flag in OUTPUT_FLAGS:  # an output the example writes is not one of the inputs
+                if flag in args:
+                    out = tmp_path / args[args.index(flag) + 1]
+                    if out.is_dir():
+                        shutil.rmtree(out)
+                    elif out.exists():
+                        out.unlink()
+            r = _cli(_bounded(args, port), tmp_path)
+            _ok(r)
+            if stdout_to:
+                (tmp_path / stdout_to).write_text(r.stdout)
+            if args[0] == "sim" and "-o" in args:
+                _check_hopping(tmp_path / args[args.index("-o") + 1], still="--still" in args)
     finally:
         if server is not None:
             server.terminate()
             server.wait(timeout=30)
-    _ok(r)
-    if args[0] == "sim" and "-o" in args:
-        _check_hopping(tmp_path / args[args.index("-o") + 1], still="--still" in args)
 
 
 def _wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 60.0) -> None:

@@ -332,6 +332,7 @@ def run_pool(
     worker: Callable[[str | Path, StrideJob], FileResult] = analyze_file,
     mp_context: str | None = None,
     executor: Executor | None = None,
+    desc: str = "strides",
 ) -> list[FileResult]:
     """Run the per-file job over ``paths`` in ``jobs`` processes (default: all cores); results
     in the order of ``paths``.
@@ -345,9 +346,11 @@ def run_pool(
     if executor is None:
         with open_pool(jobs, len(paths), mp_context=mp_context) as ex:
             if ex is not None:
-                return run_pool(paths, job, progress=progress, worker=worker, executor=ex)
+                return run_pool(
+                    paths, job, progress=progress, worker=worker, executor=ex, desc=desc
+                )
         results: list[FileResult] = []
-        with _progress(len(paths), progress, "strides") as bar:
+        with _progress(len(paths), progress, desc) as bar:
             for p in paths:
                 results.append(worker(p, job))
                 bar.update()
@@ -357,7 +360,7 @@ def run_pool(
     slots: list[FileResult | None] = [None] * len(paths)
     futs = {executor.submit(worker, paths[i], job): i for i in _largest_first(paths)}
     # the bar (and its monitor thread) only after the workers exist
-    with _progress(len(paths), progress, "strides") as bar:
+    with _progress(len(paths), progress, desc) as bar:
         for f in as_completed(futs):
             slots[futs[f]] = f.result()
             bar.update()

@@ -250,8 +250,10 @@ def query_catalog(db: str | Path, where: str | None, order_by: str = "path") -> 
         con, src = _connect(db, read_only=True), TABLE
         if not _is_catalog(con):
             con.close()
-            raise InputFormatError(f"{db}: a DuckDB file without a '{TABLE}' table (not a catalogue)")
-    sql = f"select * from {src}" + (f" where {where}" if where else "") + f" order by {order_by}"
+            raise InputFormatError(
+                f"{db}: a DuckDB file without a '{TABLE}' table (not a catalogue)"
+            )
+    sql = f"select * from {src}" + (f" where ({where})" if where else "") + f" order by {order_by}"
     try:
         return con.execute(sql).df()
     except duckdb.Error as e:
@@ -365,7 +367,16 @@ def build_catalog(
                     rep.touched += 1
                     continue
             todo.append(p)
-        results = run_pool(todo, job, jobs=jobs, progress=progress, worker=_index_worker)  # type: ignore[arg-type]
+        results: list[Any] = []
+        if todo:
+            results = run_pool(
+                todo,
+                job,
+                jobs=jobs,
+                progress=progress,
+                worker=_index_worker,
+                desc="catalog",  # type: ignore[arg-type]
+            )
         for r in results:
             v = r.values
             keep[v["path"]] = v

@@ -42,6 +42,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "rewrite a damaged or killed MCAP as a complete file, keeping everything intact",
     ),
     "strides": ("strides", "batch stride analysis of many logs -> stride table (csv/parquet)"),
+    "catalog": (
+        "catalog",
+        "experiment catalogue: index every recording and log -> DuckDB + Parquet; query it",
+    ),
     "report": ("report", "composition figure, return maps and stride summary -> html/pdf/png"),
     "export": ("export", "export a log to a Rerun recording (.rrd)"),
     "calibrate": ("calibrate", "zero offsets from a stationary pose -> calibration file"),

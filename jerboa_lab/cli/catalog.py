@@ -56,9 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--jobs", "-j", type=int, default=None, metavar="N", help="processes (default: all cores)"
     )
-    p.add_argument(
-        "--profile", metavar="PROFILE", help="robot profile for logs that carry none"
-    )
+    p.add_argument("--profile", metavar="PROFILE", help="robot profile for logs that carry none")
     p.add_argument("--rebuild", action="store_true", help="re-index every file, changed or not")
     p.add_argument(
         "-f", "--force", action="store_true",
@@ -152,7 +150,9 @@ def _query(args: argparse.Namespace) -> int:
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else list(SHOWN)
     missing = [c for c in cols if c not in df.columns]
     if missing:
-        raise ConfigError(f"--columns: no column {', '.join(missing)} (have: {', '.join(df.columns)})")
+        raise ConfigError(
+            f"--columns: no column {', '.join(missing)} (have: {', '.join(df.columns)})"
+        )
     shown = df[cols]
     if args.csv:
         sys.stdout.write(shown.to_csv(index=False))
@@ -163,8 +163,10 @@ def _query(args: argparse.Namespace) -> int:
 
 
 def _text(df: Any) -> str:
+    import pandas as pd
+
     def fmt(v: Any) -> str:
-        if v is None or (isinstance(v, float) and v != v):
+        if not isinstance(v, list | tuple) and pd.api.types.is_scalar(v) and pd.isna(v):
             return ""
         if isinstance(v, float):
             return f"{v:.4g}"

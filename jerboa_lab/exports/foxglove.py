@@ -1,12 +1,14 @@
 """The Foxglove-native channels of a Jerboa Lab session: telemetry, template coordinates, strides,
 the experiment log, and the robot as transforms and 3D primitives.
 
-Why these encodings: Foxglove plots any field of a JSON message whose channel carries a
-jsonschema, so the table-like channels (telemetry, template coordinates, strides) are JSON with a
-schema generated from the app's own column contracts (units in the field names, as everywhere in
-Jerboa Lab). What Foxglove's panels interpret (the Log panel, the 3D panel) uses the official
-Foxglove schemas from the maintained ``foxglove-sdk`` (protobuf, serialised by the SDK): nothing here
-copies a Foxglove schema by hand. The raw frame blocks stay the lossless source of truth; these
+Why these encodings: Foxglove plots any field of a protobuf or JSON message. The 500 Hz channels
+(telemetry, template coordinates) are protobuf whose schema is generated from the app's own
+column contract (units in the field names, as everywhere in Jerboa Lab) with fixed-width fields,
+so a block of rows encodes as one numpy structured array, exactly (NaN stays NaN): formatting
+JSON text for 85 floats x 500 rows/s cost a tenth of a core. The one-per-stride channel is JSON
+with a jsonschema (readable, nullable). What Foxglove's panels interpret (the Log panel, the 3D
+panel, events) uses the official Foxglove schemas from the maintained ``foxglove-sdk``, which
+also serialises those messages: nothing here copies a Foxglove schema by hand. The raw frame blocks stay the lossless source of truth; these
 channels are a view of them, rebuilt at any time by ``jerboa-lab convert IN --foxglove``.
 
 Channels (all under :data:`PREFIX`, which the recording reader skips without decompressing):
@@ -19,7 +21,7 @@ topic                       schema                  one message per
 ``strides``                 ``jerboa.Stride``       stride, at its next touchdown: its table row
 ``log``                     ``foxglove.Log``        gain set/ack, arm/disarm, e-stop, fault, trial
 ``events``                  ``foxglove.Event``      the same entries, as Foxglove events
-``tf``                      ``foxglove.FrameTransforms``  scene tick: world>boom>body>leg>toe, tail
+``tf``                      ``foxglove.FrameTransforms``  scene tick (30 Hz): world>boom>body>leg>toe, tail
 ``scene``                   ``foxglove.SceneUpdate``  scene tick: ground, post, boom, body, leg, tail
 ==========================  ======================  ==========================================
 
@@ -55,7 +57,9 @@ EVENTS_TOPIC = PREFIX + "events"
 TF_TOPIC = PREFIX + "tf"
 SCENE_TOPIC = PREFIX + "scene"
 
-DEFAULT_SCENE_RATE_HZ = 30.0  # video rate is plenty for the 3D panel; the telemetry keeps the full rate
+DEFAULT_SCENE_RATE_HZ = (
+    30.0  # video rate is plenty for the 3D panel; the telemetry keeps the full rate
+)
 FRAMES = ("world", "boom", "body", "leg", "toe", "tail")
 
 # Fields of the telemetry channel beyond the telemetry table's columns (derived, SI).

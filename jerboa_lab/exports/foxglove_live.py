@@ -16,6 +16,7 @@ services, no parameters) and binds 127.0.0.1 unless told otherwise.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import threading
@@ -38,6 +39,7 @@ from jerboa_lab.exports.foxglove import (
 log = logging.getLogger(__name__)
 
 Sink = Callable[[list[Message]], None]
+MAX_SPAN_S = 60.0  # the furthest a late poll reaches back for rows it has not sent
 
 
 class FoxgloveServer:
@@ -120,7 +122,8 @@ class FoxgloveLive:
         self._tmpl_abs = -math.inf  # newest template row sent
         self._stride_td_abs = -math.inf  # touchdown of the newest stride sent
         self._n_strides = 0
-        self._since_analysis = math.inf
+        self._t0: float | None = None  # time origin of the first window read
+        self._analysed_abs = -math.inf  # newest row at the last stride analysis
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -167,12 +170,19 @@ class FoxgloveLive:
         that is complete, without waiting for them to settle.
         """
         with self._lock:
-            self._since_analysis += self.poll_s
-            analyse = final or self._since_analysis >= self.analysis_s
-            span = self.analysis_window_s if analyse else max(4 * self.poll_s, 1.0)
-            tel = self.source.telemetry_window(span)
+            # the first read takes what the source kept from the start (up to MAX_SPAN_S)
+            span = self.analysis_window_s if math.isfinite(self._sent_abs) else MAX_SPAN_S
+            tel = self._pinned(self.source.telemetry_window(span))
             if not len(tel):
                 return
+            # a late poll (a stall, a fast replay): reach back to what is not sent or analysed
+            marks = [
+                x for x in (self._sent_abs, self._tmpl_abs - self.settle_s) if math.isfinite(x)
+            ]
+            need = min(marks) if marks else math.inf
+            while tel.meta.t0_unix + tel.t[0] > need + 1.5 / tel.meta.rate_hz and span < MAX_SPAN_S:
+                span = min(4 * span, MAX_SPAN_S)
+                tel = self._pinned(self.source.telemetry_window(span))
             t_abs = tel.meta.t0_unix + tel.t
             a = int(np.searchsorted(t_abs, self._sent_abs, side="right"))
             msgs: list[Message] = []
@@ -182,10 +192,25 @@ class FoxgloveLive:
                 msgs += b.robot(tel, a)
                 msgs += b.log(self._state.update(tel, a))
                 self._sent_abs = float(t_abs[-1])
-            if analyse:
-                self._since_analysis = 0.0
+            if final or t_abs[-1] - self._analysed_abs >= self.analysis_s:  # in data time
+                self._analysed_abs = float(t_abs[-1])
                 msgs += self._analysed(tel, t_abs, 0.0 if final else self.settle_s)
             self._publish(msgs)
+
+    def _pinned(self, tel: Any) -> Any:
+        """The window on the session's first time origin: a replay re-anchors its ``t0_unix``
+        to the wall clock at every read (at speeds other than 1 it drifts), and the channels'
+        times must stay those of the first read plus each row's own ``t_s``."""
+        if not len(tel):
+            return tel
+        if self._t0 is None:
+            self._t0 = float(tel.meta.t0_unix)
+        if tel.meta.t0_unix != self._t0:
+            meta = copy.copy(tel.meta)
+            meta.t0_unix = self._t0
+            tel = tel.slice(0)
+            tel.meta = meta
+        return tel
 
     def _analysed(self, tel: Any, t_abs: np.ndarray, settle_s: float) -> list[Message]:
         """Template rows and strides of the window that have settled."""

@@ -77,9 +77,16 @@ class GainSpec:
     description: str = ""
 
     def clamp(self, value: float) -> tuple[float, bool]:
-        """Value limited to the safe bounds, and whether it had to be limited."""
-        v = min(max(float(value), self.min), self.max)
-        return v, v != float(value)
+        """Value limited to the safe bounds, and whether it had to be limited.
+
+        A value within float32 rounding of a bound (the bus carries float32: 0.3 arrives as
+        0.30000001) is that bound, not a clamped value."""
+        x = float(value)
+        for bound in (self.min, self.max):
+            if abs(x - bound) <= 1e-6 * max(1.0, abs(bound)):
+                return bound, False
+        v = min(max(x, self.min), self.max)
+        return v, v != x
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -291,6 +291,7 @@ def simulate(
     noise: SensorNoise | None = None,
     armed: bool = True,
     clamp_gains: bool = True,
+    on_tick: Callable[[SimLoop], bool | None] | None = None,
     **param_overrides: Any,
 ) -> SimRun:
     """Run the robot headless for ``duration_s`` or until ``n_strides`` complete strides.
@@ -305,6 +306,9 @@ def simulate(
     (``TickBlock.from_simrun``) carry the same samples instead of adding noise again.
     ``clamp_gains`` False runs start ``gains`` outside the profile's bounds as given (the
     stability envelope's experiments; a GainSet is clamped either way).
+    ``on_tick(loop)`` runs before every control tick (a perturbation experiment pushes the true
+    state there, as a hand on the robot would, while the firmware runs on); returning True ends
+    the run.
     """
     if duration_s is None and n_strides is None:
         raise ConfigError("give duration_s or n_strides")
@@ -357,6 +361,8 @@ def simulate(
             _, pid, value = sched.pop(0)
             loop.on_frame("GainSet", {"param": pid, "seq": seq % 256, "value": value}, t)
             seq += 1
+        if on_tick is not None and on_tick(loop):
+            break
         loop.advance()
         ts.append(t)
         truth_rows.append(loop._last)

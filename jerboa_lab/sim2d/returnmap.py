@@ -34,8 +34,12 @@ __all__ = [
     "FULL_MODEL_MAPS",
     "FullModelError",
     "FullModelMap",
+    "KickRun",
     "degenerate_reason",
+    "fit_kicked_map",
     "full_model_return_maps",
+    "kick_pairs",
+    "kick_runs",
 ]
 
 FULL_MODEL_MAPS: dict[str, tuple[str, ...]] = {
@@ -130,79 +134,60 @@ def _fit(x_n: np.ndarray, x_n1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass
-class _KickRun:
-    """One run with its kicks: the stride table (plus attitude rates) and the kicks applied."""
+class KickRun:
+    """One kick experiment: the whole headless run, its stride table (plus attitude rates) and
+    the kicks applied, as (time, size h)."""
 
     table: Any
-    kicks: list[tuple[float, float]]  # (time, size h) of each kick
+    kicks: list[tuple[float, float]]
     fell: bool
+    run: Any = None  # the SimRun: sensors and commands too, so it can be put on a bus
 
 
-def _kick_run(args: tuple) -> _KickRun:
-    """Settle, then kick one flight coordinate by each (size, sign) in turn, in mid-flight, and
-    let ``strides_per_kick`` strides follow each kick (module level: it goes to a process pool).
+class _Kicker:
+    """``simulate``'s ``on_tick`` hook: settle, then kick one flight coordinate by each
+    (size, sign) in turn, in mid-flight, ``strides_per_kick`` strides apart; end the run once the
+    last kick's strides are in.
 
     A kick changes the true state (a velocity, or the tail's angle) while the firmware runs on:
     it sees what its sensors see, as it would after a push, with no cold restart.
     """
-    from jerboa_lab.model.profile import GAIN_NAMES
-    from jerboa_lab.sim2d.headless import FIRMWARE_FIELDS, SimLoop, SimRun, stride_table
-    from jerboa_lab.sim2d.model import TRUE_FIELDS
 
-    profile, body, gains, seed, settle_s, coord, deltas, strides_per_kick, overrides = args
-    loop = SimLoop(profile, body, gains=gains, seed=seed, **overrides)
-    if "x" not in loop.params.locks:
-        loop.sim.reset(dataclasses.replace(loop.sim.state, xdot=float(loop.firmware.gains[
-            "xdot_star"])))  # fmt: skip
-    fw = loop.firmware
-    rows, cmds, fws, gns, ts = [], [], [], [], []
-    kicks: list[tuple[float, float]] = []
-    pending = list(deltas)
-    t_next_kick = settle_s
-    n_td_at_kick = 0
-    limit = settle_s + (len(deltas) + 1) * (strides_per_kick + 1) * 0.4
-    fell = False
-    while loop.t < limit:
-        t = loop.t
+    def __init__(self, coord: str, deltas: Sequence[tuple[float, float]], strides_per_kick: int,
+                 settle_s: float) -> None:  # fmt: skip
+        self.coord, self.pending, self.per_kick = coord, list(deltas), strides_per_kick
+        self.t_next_kick = settle_s
+        self.kicks: list[tuple[float, float]] = []
+        self.n_td = self.n_seen = self.n_td_at_kick = 0
+
+    def __call__(self, loop: Any) -> bool:
         ev = loop.events
-        n_td = sum(1 for k, _ in ev if k == "td")
+        while self.n_seen < len(ev):  # touchdowns counted as they come, not re-summed per tick
+            self.n_td += ev[self.n_seen][0] == "td"
+            self.n_seen += 1
+        t = loop.t
         in_flight = bool(ev) and ev[-1][0] == "lo" and t - ev[-1][1] > 0.03
-        due = not kicks or n_td - n_td_at_kick >= strides_per_kick
-        if pending and t >= t_next_kick and in_flight and due:
-            h, d = pending.pop(0)
+        due = not self.kicks or self.n_td - self.n_td_at_kick >= self.per_kick
+        if self.pending and t >= self.t_next_kick and in_flight and due:
+            h, d = self.pending.pop(0)
             st = loop.sim.state
             loop.sim.reset(dataclasses.replace(st, t=loop.sim.t,
-                                               **{coord: getattr(st, coord) + d}))  # fmt: skip
-            kicks.append((loop.sim.t, h))
-            n_td_at_kick = n_td
-        loop.advance()
-        ts.append(t)
-        rows.append(loop.last_state)
-        cmds.append(fw._cmd)
-        tg = fw.targets
-        fws.append((fw.mode, fw.stride, fw.armed, tg["td_angle_rad"], tg["pump_accel_mps2"],
-                    tg["target_speed_mps"]))  # fmt: skip
-        gns.append(tuple(fw.gains[g] for g in GAIN_NAMES))
-        if loop.sim.fallen:
-            fell = True
-            break
-        if not pending and n_td - n_td_at_kick > strides_per_kick:
-            break
-    tr = np.array(rows, dtype=float).reshape(len(rows), len(TRUE_FIELDS))
-    truth = {f: tr[:, i].copy() for i, f in enumerate(TRUE_FIELDS)}
-    for f in ("in_contact", "slipping"):
-        truth[f] = truth[f].astype(bool)
-    fr = np.array(fws, dtype=float).reshape(len(fws), len(FIRMWARE_FIELDS))
-    fwd = {f: fr[:, i].copy() for i, f in enumerate(FIRMWARE_FIELDS)}
-    fwd["armed"] = fwd["armed"].astype(bool)
-    gr = np.array(gns, dtype=float).reshape(len(gns), len(GAIN_NAMES))
-    for i, g in enumerate(GAIN_NAMES):
-        fwd[f"gain_{g}"] = gr[:, i].copy()
-    run = SimRun(loop.params, dict(fw.gains), seed, np.array(ts), truth, {},
-                 np.array(cmds, dtype=float).reshape(-1, 4), fwd, list(loop.events),
-                 label=f"kick:{coord}")  # fmt: skip
-    run.strides = stride_table(run, loop.profile)
-    return _KickRun(_with_attitude_rates(run), kicks, fell)
+                                               **{self.coord: getattr(st, self.coord) + d}))  # fmt: skip
+            self.kicks.append((loop.sim.t, h))
+            self.n_td_at_kick = self.n_td
+        return not self.pending and self.n_td - self.n_td_at_kick > self.per_kick
+
+
+def _kick_run(args: tuple) -> KickRun:
+    """One kick experiment (module level: it goes to a process pool)."""
+    from jerboa_lab.sim2d.headless import simulate
+
+    profile, body, gains, seed, settle_s, coord, deltas, strides_per_kick, overrides = args
+    kicker = _Kicker(coord, deltas, strides_per_kick, settle_s)
+    limit = settle_s + (len(deltas) + 1) * (strides_per_kick + 1) * 0.4
+    run = simulate(profile, body, duration_s=limit, gains=gains, seed=seed, on_tick=kicker,
+                   label=f"kick:{coord}", **overrides)  # fmt: skip
+    return KickRun(_with_attitude_rates(run), kicker.kicks, run.fell_at is not None, run)
 
 
 def _with_attitude_rates(run: Any) -> Any:
@@ -220,10 +205,16 @@ def _with_attitude_rates(run: Any) -> Any:
     return tab
 
 
-def _kick_pairs(kr: _KickRun, cols: Sequence[str], settle_s: float) -> list[tuple]:
+def kick_pairs(
+    kr: KickRun, cols: Sequence[str], settle_s: float, table: Any = None
+) -> list[tuple]:
     """Per kick (and the settled strides before the first), the pairs of consecutive valid
-    strides neither of which holds a kick: blocks (h, x_n, x_n+1) for the bootstrap."""
-    tab = kr.table
+    strides neither of which holds a kick: blocks (h, x_n, x_n+1) for the bootstrap.
+
+    ``table`` replaces the run's ground-truth stride table (e.g. the one the analysis measures
+    from the run's own bus frames); it needs t_td, t_next_td, stride, valid and ``cols``.
+    """
+    tab = kr.table if table is None else table
     d = len(cols)
     if tab is None or len(tab) < 2:
         return []
@@ -251,6 +242,110 @@ def _kick_pairs(kr: _KickRun, cols: Sequence[str], settle_s: float) -> list[tupl
     return blocks
 
 
+def kick_runs(
+    profile: Profile | str | None,
+    body: Body | str,
+    gains: Mapping[str, float] | None = None,
+    *,
+    steps: Sequence[float] = (1.0, 2.0),
+    strides_per_kick: int = 4,
+    settle_s: float = 3.0,
+    seed: int = 0,
+    mapper: Callable[[Callable[[tuple], Any], list[tuple]], Any] | None = None,
+    **param_overrides: Any,
+) -> list[KickRun]:
+    """One kick experiment per free flight coordinate (xdot, zdot, phi1dot, phi2, phi2dot;
+    locked ones left out): settle for ``settle_s``, then kick it by +-h * PERTURBATION_SCALES
+    for each h in ``steps`` (central differences; repeat sizes for more data),
+    ``strides_per_kick`` strides apart. ``mapper`` (e.g. a process pool's ``map``) runs them,
+    default in-process. Raises :class:`FullModelError` when every run fell."""
+    prof = load_profile(profile)
+    bod = Body.parse(body)
+    locks = _locks(prof, bod, param_overrides)
+    coords = [c for c in PERTURBATION_SCALES
+              if not (c == "xdot" and "x" in locks)
+              and not (c.startswith("phi1") and "phi1" in locks)]  # fmt: skip
+    jobs = []
+    for c in coords:
+        deltas = [(float(h), sign * h * PERTURBATION_SCALES[c]) for h in steps
+                  for sign in (1.0, -1.0)]  # fmt: skip
+        jobs.append((prof, bod, dict(gains or {}), seed, settle_s, c, deltas, strides_per_kick,
+                     dict(param_overrides)))  # fmt: skip
+    runs = list((mapper or map)(_kick_run, jobs))
+    if all(r.fell for r in runs):
+        raise FullModelError(f"{bod.label}: the sim fell in every kick run at these gains")
+    return runs
+
+
+def _locks(prof: Profile, bod: Body, overrides: Mapping[str, Any]) -> tuple[str, ...]:
+    from jerboa_lab.sim2d.params import SimParams
+
+    return tuple(SimParams.from_profile(prof, bod, **overrides).locks)
+
+
+def fit_kicked_map(
+    name: str,
+    cols: Sequence[str],
+    body: Body | str,
+    runs: Sequence[KickRun],
+    *,
+    settle_s: float = 3.0,
+    locks: Sequence[str] = (),
+    tables: Sequence[Any] | None = None,
+    steps: Sequence[float] = (),
+    n_boot: int = 300,
+    rng: np.random.Generator | None = None,
+) -> FullModelMap:
+    """The linear map x[n+1] = A x[n] + b of ``cols`` fitted on the unkicked stride pairs of the
+    kick ``runs``, with a bootstrap over the kicks for the eigenvalues' 95 % interval.
+
+    ``tables`` (one per run) fits stride tables measured some other way, e.g. by the analysis
+    from each run's bus frames, instead of the runs' ground truth.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    bod = Body.parse(body)
+    fm = FullModelMap(name, tuple(cols), bod.label)
+    fm.degenerate = degenerate_reason(name, locks)
+    if fm.degenerate is not None:
+        return fm
+    tabs = list(tables) if tables is not None else [None] * len(runs)
+    blocks = [b for r, t in zip(runs, tabs, strict=True) if not r.fell
+              for b in kick_pairs(r, cols, settle_s, table=t)]  # fmt: skip
+    d = len(cols)
+    xn = np.concatenate([b[1] for b in blocks]) if blocks else np.zeros((0, d))
+    xn1 = np.concatenate([b[2] for b in blocks]) if blocks else np.zeros((0, d))
+    fm.n_runs, fm.n_pairs = len(blocks), len(xn)
+    if len(xn) < d + 2 or not (np.ptp(xn, axis=0) > 1e-9).all():
+        fm.degenerate = "no spread in the kicked strides" if len(xn) else "no strides"
+        return fm
+    a, b = _fit(xn, xn1)
+    fm.jacobian = a
+    fm.eigenvalues = _sorted_eig(a)
+    fm.spectral_radius = float(np.max(np.abs(fm.eigenvalues)))
+    with contextlib.suppress(np.linalg.LinAlgError):
+        fm.fixed_point = np.linalg.solve(np.eye(d) - a, b)
+    for h in dict.fromkeys(float(h) for h in steps):
+        sel = [bl for bl in blocks if bl[0] in (0.0, h)]
+        xs = np.concatenate([bl[1] for bl in sel]) if sel else np.zeros((0, d))
+        ys = np.concatenate([bl[2] for bl in sel]) if sel else np.zeros((0, d))
+        if len(xs) >= d + 2:
+            fm.by_step[h] = _sorted_eig(_fit(xs, ys)[0])
+    boot_abs, boot_rad = [], []
+    for _ in range(n_boot):
+        pick = rng.integers(0, len(blocks), len(blocks))
+        xs = np.concatenate([blocks[i][1] for i in pick])
+        ys = np.concatenate([blocks[i][2] for i in pick])
+        if len(xs) < d + 2 or not (np.ptp(xs, axis=0) > 1e-9).all():
+            continue
+        e = np.abs(_sorted_eig(_fit(xs, ys)[0]))
+        boot_abs.append(e)
+        boot_rad.append(e.max())
+    if boot_rad:
+        fm.eigenvalues_ci = np.percentile(np.array(boot_abs), [2.5, 97.5], axis=0)
+        fm.radius_ci = tuple(float(v) for v in np.percentile(boot_rad, [2.5, 97.5]))
+    return fm
+
+
 def full_model_return_maps(
     profile: Profile | str | None,
     body: Body | str,
@@ -265,75 +360,17 @@ def full_model_return_maps(
     mapper: Callable[[Callable[[tuple], Any], list[tuple]], Any] | None = None,
     **param_overrides: Any,
 ) -> dict[str, FullModelMap]:
-    """Every map's Jacobian and eigenvalues from kick experiments on the sim.
-
-    One run per free flight coordinate (xdot, zdot, phi1dot, phi2, phi2dot; locked ones left
-    out): settle for ``settle_s``, then kick it by +-h * PERTURBATION_SCALES for each h in
-    ``steps`` (central differences), ``strides_per_kick`` strides apart. ``mapper`` (e.g. a
-    process pool's ``map``) runs the runs, default in-process. Raises :class:`FullModelError`
-    when every run fell.
-    """
+    """Every map's Jacobian and eigenvalues from kick experiments on the sim (:func:`kick_runs`
+    then :func:`fit_kicked_map` on the runs' ground-truth stride tables)."""
     prof = load_profile(profile)
     bod = Body.parse(body)
-    from jerboa_lab.sim2d.params import SimParams
-
-    locks = tuple(SimParams.from_profile(prof, bod, **param_overrides).locks)
-    coords = [c for c in PERTURBATION_SCALES
-              if not (c == "xdot" and "x" in locks)
-              and not (c.startswith("phi1") and "phi1" in locks)]  # fmt: skip
-    jobs = []
-    for c in coords:
-        deltas = [(float(h), sign * h * PERTURBATION_SCALES[c]) for h in steps
-                  for sign in (1.0, -1.0)]  # fmt: skip
-        jobs.append((prof, bod, dict(gains or {}), seed, settle_s, c, deltas, strides_per_kick,
-                     dict(param_overrides)))  # fmt: skip
-    runs = [r for r in (mapper or map)(_kick_run, jobs)]
-    if all(r.fell for r in runs):
-        raise FullModelError(f"{bod.label}: the sim fell in every kick run at these gains")
+    runs = kick_runs(prof, bod, gains, steps=steps, strides_per_kick=strides_per_kick,
+                     settle_s=settle_s, seed=seed, mapper=mapper, **param_overrides)  # fmt: skip
+    locks = _locks(prof, bod, param_overrides)
     rng = np.random.default_rng(seed)
-    out: dict[str, FullModelMap] = {}
-    for name, cols in maps.items():
-        fm = FullModelMap(name, tuple(cols), bod.label)
-        fm.degenerate = degenerate_reason(name, locks)
-        if fm.degenerate is not None:
-            out[name] = fm
-            continue
-        blocks = [b for r in runs if not r.fell for b in _kick_pairs(r, cols, settle_s)]
-        d = len(cols)
-        xn = np.concatenate([b[1] for b in blocks]) if blocks else np.zeros((0, d))
-        xn1 = np.concatenate([b[2] for b in blocks]) if blocks else np.zeros((0, d))
-        fm.n_runs, fm.n_pairs = len(blocks), len(xn)
-        if len(xn) < d + 2 or not (np.ptp(xn, axis=0) > 1e-9).all():
-            fm.degenerate = "no spread in the kicked strides" if len(xn) else "no strides"
-            out[name] = fm
-            continue
-        a, b = _fit(xn, xn1)
-        fm.jacobian = a
-        fm.eigenvalues = _sorted_eig(a)
-        fm.spectral_radius = float(np.max(np.abs(fm.eigenvalues)))
-        with contextlib.suppress(np.linalg.LinAlgError):
-            fm.fixed_point = np.linalg.solve(np.eye(d) - a, b)
-        for h in steps:
-            sel = [bl for bl in blocks if bl[0] in (0.0, float(h))]
-            xs = np.concatenate([bl[1] for bl in sel]) if sel else np.zeros((0, d))
-            ys = np.concatenate([bl[2] for bl in sel]) if sel else np.zeros((0, d))
-            if len(xs) >= d + 2:
-                fm.by_step[float(h)] = _sorted_eig(_fit(xs, ys)[0])
-        boot_abs, boot_rad = [], []
-        for _ in range(n_boot):
-            pick = rng.integers(0, len(blocks), len(blocks))
-            xs = np.concatenate([blocks[i][1] for i in pick])
-            ys = np.concatenate([blocks[i][2] for i in pick])
-            if len(xs) < d + 2 or not (np.ptp(xs, axis=0) > 1e-9).all():
-                continue
-            e = np.abs(_sorted_eig(_fit(xs, ys)[0]))
-            boot_abs.append(e)
-            boot_rad.append(e.max())
-        if boot_rad:
-            fm.eigenvalues_ci = np.percentile(np.array(boot_abs), [2.5, 97.5], axis=0)
-            fm.radius_ci = tuple(float(v) for v in np.percentile(boot_rad, [2.5, 97.5]))
-        out[name] = fm
-    return out
+    return {name: fit_kicked_map(name, cols, bod, runs, settle_s=settle_s, locks=locks,
+                                 steps=steps, n_boot=n_boot, rng=rng)
+            for name, cols in maps.items()}  # fmt: skip
 
 
 def full_model_for_table(

@@ -12,7 +12,7 @@ import html
 import json
 import math
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -57,9 +57,15 @@ def estop_pin_css(button_id: str) -> str:
         f"<style>{sel}{{position:fixed;right:16px;bottom:16px;width:180px !important;"
         "height:56px !important;z-index:10000;font-size:20px;font-weight:700;"
         "box-shadow:0 2px 8px rgba(0,0,0,.45);border:3px solid #ffd400}}</style>"
-        '<div style="font-size:11px;color:#666;padding:0 12px">the red E-STOP stays pinned '
+        '<div style="font-size:11px;color:#666;padding:0 12px">E-STOP: the red button pinned '
         "to the bottom-right corner of the window</div>"
     )
+
+
+def hide_slider_boxes_css(slider_ids: Iterable[str]) -> str:
+    """A style hiding the clamping number box viser puts beside each of these sliders."""
+    sel = ",".join(f'[id="{html.escape(i)}"] ~ *' for i in slider_ids)
+    return f"<style>{sel}{{display:none !important}}</style>" if sel else ""
 
 
 def _check_html(verdict: tuple[bool, str], extra: str | None = None, verb: str = "Apply") -> str:
@@ -213,6 +219,10 @@ class ClientControls:
             self.save_button.on_click(lambda _e: self._save_preset())
             self.load_button = gui.add_button("Load preset", disabled=True)
             self.load_button.on_click(lambda _e: self._load_preset())
+        # viser draws a number box beside each slider that clamps what is typed into it to the
+        # slider's range (50 would silently become the bound): hidden, the exact entry is the
+        # text box above
+        gui.add_html(hide_slider_boxes_css(s._impl.uuid for s in self.sliders.values()))
         # room at the bottom, so the pinned E-STOP never covers the last control
         gui.add_html('<div style="height:84px"></div>', order=1000.0)
         self._locked_widgets = [
@@ -447,6 +457,20 @@ class ClientControls:
             text = f"in force: {v:.4g} {unit}" if v is not None else f"in force: — {unit}"
             if md.content != text:
                 md.content = text
+            last = self.last_results.get(name)
+            if (
+                last is not None
+                and last.outcome is Outcome.NO_ANSWER
+                and v is not None
+                and v == last.requested
+            ):
+                # the answer came late: the robot's report settles it, no stale "no answer"
+                self.last_results[name] = GainResult(
+                    name, last.requested, Outcome.APPLIED, v, "confirmed late", last.seq
+                )
+                self._show_check(
+                    name, f"last Apply: no answer within 200 ms, then in force: {v:g} {unit}"
+                )
 
     def _set_enabled(self, states: Mapping[str, bool]) -> None:
         widgets: dict[str, list[Any]] = {

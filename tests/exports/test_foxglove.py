@@ -238,7 +238,7 @@ def test_transforms_put_the_robot_where_the_telemetry_and_dashboard_say(converte
     R = profile.boom.radius_m
     t_abs = tel.meta.t0_unix + tel.t
     checked = 0
-    for t_ns, msg in tfs[::7]:
+    for t_ns, msg in tfs[::5]:
         i = int(np.argmin(np.abs(t_abs * 1e9 - t_ns)))
         frames: dict[str, _Pose] = {"world": _Pose()}
         for tr in msg.transforms:
@@ -404,3 +404,44 @@ def test_convert_foxglove_needs_an_mcap_output(converted, tmp_path, capsys):
     log_path = converted[0]
     assert main(["convert", str(log_path), "--foxglove", "-o", str(tmp_path / "x.csv")]) == 1
     assert "--foxglove" in capsys.readouterr().err
+
+
+def test_live_feed_loses_nothing_on_late_polls_or_a_drifting_time_origin(converted, profile):
+    """A stalled feed (2.2 s of data between polls, more than the 1 s it reads by default... or
+    a fast replay) still sends every row once; a source whose ``t0_unix`` moves at each read
+    (a replay at speed != 1) does not move the channels' times."""
+    import copy
+
+    from jerboa_lab.exports.foxglove_live import FoxgloveLive
+
+    _, _, _, tel, _, _ = converted
+
+    class Stalling:
+        n = 0
+        reads = 0
+
+        def telemetry_window(self, seconds):
+            self.reads += 1
+            part = tel.slice(max(0, self.n - int(round(seconds * tel.meta.rate_hz))), self.n)
+            part.meta = copy.copy(tel.meta)
+            part.meta.t0_unix = tel.meta.t0_unix + 0.37 * self.reads  # re-anchored every read
+            return part
+
+    src = Stalling()
+    live = FoxgloveLive(profile, src, analysis_window_s=1.0)  # reads 1 s: each poll is late
+    sent: list = []
+    live.add_sink(sent.extend)
+    for n in range(1100, len(tel) + 1100, 1100):
+        src.n = min(n, len(tel))
+        live.poll()
+    live.stop()
+    ref = tel.slice(0)  # the table on the origin of the feed's first read
+    ref.meta = copy.copy(tel.meta)
+    ref.meta.t0_unix = tel.meta.t0_unix + 0.37
+    written: list = []
+    fx.RecordingExport(ref, profile).write_until(written.append)
+    got = [m for m in sent if m.channel.topic == fx.TELEMETRY_TOPIC]
+    want = [m for m in written if m.channel.topic == fx.TELEMETRY_TOPIC]
+    assert got == want  # every row once, in order, bytes and times on the first origin
+    tmpl = [m for m in sent if m.channel.topic == fx.TEMPLATE_TOPIC]
+    assert len(tmpl) == np.count_nonzero(tel.t > tel.t[0] + live.settle_s)

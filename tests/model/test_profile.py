@@ -196,3 +196,12 @@ def test_missing_physical_constant_is_an_error_not_a_default(tmp_path, section, 
         load_profile(p)
     msg = str(ei.value)
     assert p.name in msg and f"{section}.{key}" in msg and "missing" in msg
+
+
+def test_a_bound_sent_as_float32_is_the_bound_not_clamped(profile):
+    import numpy as np
+
+    g = profile.gains["xdot_star"]
+    assert g.clamp(float(np.float32(g.max))) == (g.max, False)
+    assert g.clamp(float(np.float32(g.min))) == (g.min, False)
+    assert g.clamp(g.max + 0.01) == (g.max, True)

@@ -160,7 +160,9 @@ def test_standing_robot_holds_its_tail(profile):
     """Armed but not hopping (no pump): a long stance hands the tail to the shape controller."""
     from jerboa_lab.sim2d.model import TrueState
 
-    loop = SimLoop(profile, Body.VERTICAL, gains={"k_t": 0.0}, initial=TrueState(z=0.106))
+    loop = SimLoop(  # k_t = 0 is below the profile's bounds: the pump off, on purpose
+        profile, Body.VERTICAL, gains={"k_t": 0.0}, initial=TrueState(z=0.106), clamp_gains=False
+    )
     phi2 = []
     for _ in range(1500):  # 3 s
         st, _, _ = loop.tick()

@@ -28,7 +28,7 @@ def mcap_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("sim") / "run.mcap"
     rc = main(
         ["sim", "--body", "vertical", "--duration", "3", "--noise", "0", "--seed", "5",
-         "--gain", "k_t=7.5", "--start-time", str(T0), "-o", str(out)]
+         "--gain", "k_t=9.5", "--start-time", str(T0), "-o", str(out)]
     )  # fmt: skip
     assert rc == 0
     return out
@@ -41,7 +41,7 @@ def test_mcap_is_readable_and_frames_match_the_ground_truth(mcap_run, profile):
     assert not rec.problems
     s = rec.session
     assert s["body"] == "vertical" and s["seed"] == "5"
-    assert json.loads(s["gains"])["k_t"] == pytest.approx(7.5)
+    assert json.loads(s["gains"])["k_t"] == pytest.approx(9.5)
     assert json.loads(s["sim_params"])["tail_mass_kg"] == pytest.approx(0.150)
     assert len(rec.frames) == pytest.approx(3.0 * 5112, rel=0.01)
     assert T0 < rec.frames.t[0] < T0 + 0.001
@@ -76,7 +76,7 @@ def test_mcap_is_readable_and_frames_match_the_ground_truth(mcap_run, profile):
     gr = profile.codec.split(rec.frames).by_name["GainReport"][1]
     dec = profile.codec.decode("GainReport", gr)
     kt = dec["value"][dec["param"] == profile.gains["k_t"].id]
-    assert len(kt) and np.allclose(kt, 7.5)
+    assert len(kt) and np.allclose(kt, 9.5)
     events = rec.tables["sim/events"]
     td = events["t_s"][events["kind"] == "td"].to_numpy()
     np.testing.assert_allclose(strides["t_td"].to_numpy(), td[: len(strides)])
@@ -237,9 +237,9 @@ def test_body_options_reach_the_physics_and_the_file(tmp_path):
 
     out = tmp_path / "light.log"
     assert main(["sim", "--body", "planar", "--duration", "0.5", "--tail-mass", "0.1",
-                 "--com-offset", "-0.01", "--gain", "k_g=30", "-o", str(out)]) == 0  # fmt: skip
+                 "--com-offset", "-0.01", "--gain", "k_g=14", "-o", str(out)]) == 0  # fmt: skip
     meta = load_ground_truth(out)["metadata"]
     assert meta["body"] == "planar"
     assert meta["sim_params"]["tail_mass_kg"] == pytest.approx(0.1)
     assert meta["sim_params"]["com_offset_m"] == pytest.approx([-0.01, 0.0])
-    assert meta["gains"]["k_g"] == pytest.approx(30.0)
+    assert meta["gains"]["k_g"] == pytest.approx(14.0)

@@ -61,8 +61,16 @@ def check_not_faulted(page) -> None:
         raise RobotFaulted
 
 
+def k_t_target(profile) -> float:
+    """The bound of k_t farthest from its default (the bounds are the stability envelope)."""
+    spec = profile.gains["k_t"]
+    return spec.max if spec.max - spec.default >= spec.default - spec.min else spec.min
+
+
 def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
     """Drive the demo; returns its recording and the wall times of the steps."""
+    raised = f"{k_t_target(profile):g}"  # the safe bound farthest from the default
+    default = f"{profile.gains['k_t'].default:g}"
     rec_path = tmp_path / f"demo-{time.time_ns()}.mcap"
     port = free_port()
     marks: dict[str, float] = {}
@@ -89,32 +97,32 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
         # Locked without the token: the buttons are disabled and clicking does nothing.
         assert button(page, "Apply k_t").is_disabled()
         assert button(page, "Arm").is_disabled()
-        field(page, "k_t exact").fill("11.5", force=True)
+        field(page, "k_t exact").fill(raised, force=True)
         button(page, "Apply k_t").click(force=True)
         button(page, "Disarm").click(force=True)
         time.sleep(1.0)
-        assert "in force: 8 m/s^2" in page.inner_text("body")
+        assert f"in force: {default} m/s^2" in page.inner_text("body")
         field(page, "Token").fill("not-the-token")
         button(page, "Unlock").click()
         text_of(page, "Wrong token")
         assert button(page, "Apply k_t").is_disabled()
         marks["locked_until"] = time.time()
 
-        # Unlock, let the robot settle at the default k_t, then raise k_t.
+        # Unlock, let the robot settle at the default k_t, then change k_t.
         field(page, "Token").fill(token)
         button(page, "Unlock").click()
         text_of(page, "unlocked")
         time.sleep(6.0)
         check_not_faulted(page)
-        field(page, "k_t exact").fill("11.5")
+        field(page, "k_t exact").fill(raised)
         field(page, "k_t exact").press("Enter")
         time.sleep(0.5)
         marks["change"] = time.time()
         button(page, "Apply k_t").click()
-        outcome = text_of(page, r"k_t = 11.5: \*?\*?(applied|no answer|rejected)")
+        outcome = text_of(page, rf"k_t = {re.escape(raised)}: \*?\*?(applied|no answer|rejected)")
         check_not_faulted(page)  # a robot that disarmed itself rejects (or misses) the change
         assert "rejected" not in outcome
-        text_of(page, r"in force: 11\.5 m/s\^2")  # the robot's report, even if the ack was late
+        text_of(page, rf"in force: {re.escape(raised)} m/s\^2")  # the robot's report, even late
         time.sleep(8.0)
         check_not_faulted(page)
         screenshot(page, "demo-02-k_t-raised")
@@ -152,10 +160,10 @@ def test_demo_in_browser(tmp_path):
     assert sent_gainset.size == 1  # the locked attempts sent nothing
     assert fr.t[sent_gainset[0]] > marks["locked_until"]
     value = profile.codec.decode("GainSet", fr.data[sent_gainset])["value"][0]
-    assert value == pytest.approx(11.5)
+    assert value == pytest.approx(k_t_target(profile))
     acks = np.flatnonzero(fr.arb_id == profile.frame_id("GainAck"))
     ack = profile.codec.decode("GainAck", fr.data[acks])
-    assert ack["status"][0] == 0 and ack["value"][0] == pytest.approx(11.5)  # applied
+    assert ack["status"][0] == 0 and ack["value"][0] == pytest.approx(value)  # applied
     estops = fr.t[tx & (fr.arb_id == estop_id)]
     assert estops.size >= 10 and estops.min() >= marks["estop"] - 0.5
     assert np.all(np.diff(estops) < 0.5)  # repeated (10 Hz) while held
@@ -169,8 +177,15 @@ def test_demo_in_browser(tmp_path):
     t_estop = float(estops.min()) - t0  # the first EStop frame on the bus
     after = table[(table["t_td"] > change + 3.0) & (table["t_td"] < t_estop)]
     assert len(before) >= 5 and len(after) >= 5
-    # a stronger tail pump hops higher (the vertical template: |x|* grows with k_t)
-    assert after["apex_z"].mean() > before["apex_z"].mean() + 0.002
+    # a stronger tail pump hops higher: the vertical template's limit cycle radius
+    # |x|* = k_t / (2 beta omega^2) - eps changes by dk_t / (2 beta omega^2); the apex moves
+    # the same way by at least half of that
+    leg = profile.leg
+    dk = k_t_target(profile) - profile.gains["k_t"].default
+    d_radius = dk / (2 * leg.damping_ratio * leg.omega_radps**2)
+    assert abs(d_radius) > 0.002
+    d_apex = after["apex_z"].mean() - before["apex_z"].mean()
+    assert d_apex * np.sign(dk) > 0.5 * abs(d_radius)
     mode = tel.columns["mode"]
     late = tel.t > t_estop + 0.5
     assert np.all(mode[late & (mode >= 0)] == 4)  # e-stopped, and it stays there

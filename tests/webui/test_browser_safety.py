@@ -59,9 +59,9 @@ class FeedWithStats:
 
 @pytest.fixture(scope="module")
 def lab():
+    from jerboa_lab.cli.simbridge import run_simulation
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.webui.app import LabApp
-    from jerboa_lab.cli.simbridge import run_simulation
     from jerboa_lab.webui.compare import SimRequest
     from jerboa_lab.webui.control import ControlPath
     from jerboa_lab.webui.dashboard import Dashboard
@@ -118,6 +118,10 @@ def test_typed_gains_are_kept_and_refused_values_send_nothing(lab):
         # the slider shows the range: its two ends are marked with the bounds
         marks = page.locator("[class*='Slider-markLabel']").all_inner_texts()
         assert f"{spec.min:g}" in marks and f"{spec.max:g}" in marks
+        # ...and has no number box of its own (viser's clamps what is typed into it)
+        label = re.compile(rf"^k_t \[{re.escape(spec.unit)}\]$")
+        slider_row = page.locator("label", has_text=label).first.locator("xpath=../../..")
+        assert slider_row.locator("input:visible").count() == 0
         box = field(page, "k_t exact")
         above = f"{spec.max + 38:g}"  # 50 with the bounds of the issue (0..12)
         below = f"{spec.min - 3 - spec.max:g}"

@@ -50,9 +50,9 @@ def robot_label(page) -> str:
 
 
 def test_silent_bus_turns_the_page_stale_and_it_recovers():
+    from jerboa_lab.cli.simbridge import run_simulation
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.webui.app import LabApp
-    from jerboa_lab.cli.simbridge import run_simulation
     from jerboa_lab.webui.compare import SimRequest
     from jerboa_lab.webui.dashboard import Dashboard
     from jerboa_lab.webui.replay import ReplayFeed

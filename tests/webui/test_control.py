@@ -53,7 +53,7 @@ def test_token_compare():
 )
 def test_unauthorised_callers_send_nothing(profile, caller):
     bus, ctl = make(profile)
-    r = ctl.set_gain(caller, "k_t", 9.0)
+    r = ctl.set_gain(caller, "k_t", inside(profile, "k_t", 0.5))
     assert r.outcome is Outcome.REFUSED and not r.sent
     for action in (ctl.arm, ctl.disarm, ctl.release_estop):
         with pytest.raises(SafetyError):
@@ -129,7 +129,7 @@ def test_no_answer_after_timeout_and_late_ack_still_updates_in_force(profile):
 
 def test_ack_with_wrong_seq_is_not_matched(profile):
     bus, ctl = make(profile, wrong_seq=True)
-    r = ctl.set_gain(GOOD, "k_t", 9.0)
+    r = ctl.set_gain(GOOD, "k_t", inside(profile, "k_t", 0.5))
     assert r.outcome is Outcome.NO_ANSWER
 
 
@@ -165,7 +165,7 @@ def test_estop_needs_no_token_repeats_at_10hz_and_blocks_gains(profile):
         n = bus.count("EStop")
         assert 10 <= n <= 13  # one immediately, then 10 Hz
         assert all(s["magic"] == ESTOP_MAGIC for _, name, s in bus.sent if name == "EStop")
-        assert ctl.set_gain(GOOD, "k_t", 9.0).outcome is Outcome.REFUSED
+        assert ctl.set_gain(GOOD, "k_t", inside(profile, "k_t", 0.5)).outcome is Outcome.REFUSED
         with pytest.raises(SafetyError):
             ctl.arm(GOOD)
         with pytest.raises(SafetyError):
@@ -221,8 +221,9 @@ def test_events_are_logged(profile):
     bus, ctl = make(profile)
     events = []
     ctl.on_event(lambda k, p: events.append((k, p)))
-    ctl.set_gain(GOOD, "k_t", 9.0)
-    ctl.set_gain(Caller(2, True, None), "k_t", 9.0)
+    ctl.set_gain(GOOD, "k_t", inside(profile, "k_t", 0.5))
+    ctl.set_gain(Caller(2, True, None), "k_t", inside(profile, "k_t", 0.5))
+    ctl.close()  # refusals are logged once per burst: closing ends the open one
     kinds = [k for k, _ in events]
     assert kinds == ["gain", "refused"]
     assert events[0][1]["name"] == "k_t" and events[0][1]["outcome"] == "applied"
@@ -328,7 +329,7 @@ def test_concurrent_apply_flood_sends_one_gainset(profile):
     lock = threading.Lock()
 
     def press(i: int) -> None:
-        r = ctl.set_gain(Caller(i, True, TOKEN), "k_t", 9.0)
+        r = ctl.set_gain(Caller(i, True, TOKEN), "k_t", inside(profile, "k_t", 0.5))
         with lock:
             results.append(r)
 
@@ -346,3 +347,64 @@ def test_concurrent_apply_flood_sends_one_gainset(profile):
     assert bus.count("GainSet") == 1
     assert sum(r.sent for r in results) == 1
     assert sum(r.outcome is Outcome.REFUSED for r in results) == 99
+
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [("12", 12.0), (" -3 ", -3.0), ("1e-3", 1e-3), (".5", 0.5), ("5.", 5.0), (2, 2.0)],
+)
+def test_typed_numbers_parse_exactly(text, value):
+    from jerboa_lab.webui.control import parse_number
+
+    assert parse_number(text) == value
+
+
+@pytest.mark.parametrize("text", ["", "  ", "1_2", "0x10", "12 m/s", "1,5", "abc", True, None])
+def test_typed_garbage_is_not_a_number_and_is_refused(profile, text):
+    from jerboa_lab.webui.control import parse_number
+
+    assert parse_number(text) is None
+    bus, ctl = make(profile)
+    r = ctl.set_gain(GOOD, "k_t", text)
+    assert r.outcome is Outcome.REFUSED and "is not a number" in r.message and not r.sent
+    assert bus.sent == []
+
+
+def test_typed_text_is_validated_like_a_number(profile):
+    bus, ctl = make(profile)
+    spec = profile.gains["k_t"]
+    for text, why in (
+        (f"{spec.max + 38:g}", "outside"),
+        (f"{spec.min - 3:g}", "outside"),
+        ("nan", "not finite"),
+        ("-inf", "not finite"),
+    ):
+        r = ctl.set_gain(GOOD, "k_t", text)
+        assert r.outcome is Outcome.REFUSED and why in r.message
+    assert bus.sent == []
+    v = inside(profile, "k_t", 0.5)
+    assert ctl.set_gain(GOOD, "k_t", f" {v:g} ").outcome is Outcome.APPLIED
+    assert [s["value"] for _, n, s in bus.sent if n == "GainSet"] == [v]
+
+
+def test_buttons_are_enabled_only_where_they_can_succeed():
+    from jerboa_lab.model.frames import Mode
+    from jerboa_lab.webui.gains import button_states
+
+    def st(**kw):
+        base = dict(unlocked=True, latched=False, armed_intent=False, mode=Mode.IDLE, armed=0)
+        return button_states(**{**base, **kw})
+
+    locked = st(unlocked=False, latched=True, armed_intent=True, mode=Mode.STANCE, armed=1)
+    assert not any(locked.values())  # without the token only the E-STOP works
+    idle = st()
+    assert idle["arm"] and not idle["disarm"] and not idle["release"] and not idle["gains"]
+    hopping = st(armed_intent=True, mode=Mode.FLIGHT, armed=1)
+    assert not hopping["arm"] and hopping["disarm"] and hopping["gains"]
+    latched = st(latched=True, mode=Mode.ESTOPPED, armed=0)
+    assert latched["release"] and not latched["arm"] and not latched["gains"]
+    # heartbeat lost: the robot disarmed itself while the app still means it armed
+    lost = st(armed_intent=True, mode=Mode.FAULT, armed=1)
+    assert lost["arm"] and lost["disarm"] and not lost["gains"]
+    unknown = st(mode=None, armed=None)  # no telemetry: the robot's answer will tell
+    assert unknown["arm"] and unknown["disarm"] and unknown["gains"]

@@ -178,3 +178,24 @@ def test_unknown_x_draws_the_robot_at_the_origin(profile):
     hip, _ = line_world(root, "leg")
     assert hip == pytest.approx([0.0, 0.3], abs=TOL)
     assert len(tick_x(root)) > 5
+
+
+def test_label_is_the_robots_mode_never_flight_in_fault(profile):
+    rho = profile.robot.leg_length_m
+    in_the_air = row(z_m=0.3)  # by its geometry this robot would be "flight"
+    for mode, text in ((3, "FAULT"), (4, "E-STOPPED"), (0, "idle"), (2, "flight")):
+        label = by_id(parse(sagittal_svg({**in_the_air, "mode": mode}, profile)), "phase")
+        assert label.text == text
+        assert (label.get("fill") == "#c00000") == (mode >= 3)  # FAULT and e-stop in red
+    # a robot reporting stance is labelled stance even before the leg is compressed
+    touching = row(z_m=rho)
+    assert by_id(parse(sagittal_svg({**touching, "mode": 1}, profile)), "phase").text == "stance"
+    # no mode (-1: not reported): the geometry decides, as before
+    assert by_id(parse(sagittal_svg({**in_the_air, "mode": -1}, profile)), "phase").text == "flight"
+
+
+def test_hip_outside_the_drawing_is_said_not_silently_lost(profile):
+    gone = parse(sagittal_svg(row(z_m=-1.05, mode=1), profile))
+    label = by_id(gone, "phase")
+    assert label.text == "stance · hip off the drawing at z = -1.05 m"
+    assert label.get("fill") == "#c00000"

@@ -194,3 +194,111 @@ def test_before_after_statistics():
     assert rows["before"][3] == "-0.050" and rows["since change"][3] == "+0.020"
     a2 = np.abs(df[["a2_td", "a2_lo"]][:10].to_numpy()).max()
     assert rows["before"][5] == f"{a2:.4f}"
+
+
+# ------------------------------------------------------------------------------------- alarms
+def test_alarms_name_each_condition_nobody_may_miss(profile):
+    from jerboa_lab.ingest.accounting import BusStats
+    from jerboa_lab.model.frames import Fault, Mode
+
+    limit = profile.torque.motor_temp_limit_c
+    ok = table(500, mode=Mode.FLIGHT, armed=1, faults=0, z_m=0.12, phi1_rad=0.1)
+    now = ok.meta.t0_unix + ok.t[-1] + 0.05
+    assert views.alarms(ok, profile, now=now) == []
+
+    def one(tel, **kw):
+        out = views.alarms(tel, profile, now=now, **kw)
+        assert len(out) >= 1, out
+        return " | ".join(out)
+
+    stale = views.alarms(ok, profile, now=now + 1.95)
+    assert stale == ["STALE — no data for 2.0 s (what is shown is old)"]
+    assert "E-STOP latched" in one(ok, estop_latched=True)
+    assert "Robot E-STOPPED" in one(table(500, mode=Mode.ESTOPPED, faults=0, z_m=0.12))
+    fault = one(table(500, mode=Mode.FAULT, faults=int(Fault.TAIL_A), z_m=0.12))
+    assert "FAULT (tail a)" in fault and "Driver/encoder fault: tail a" in fault
+    hb = one(table(500, mode=Mode.IDLE, faults=int(Fault.HEARTBEAT_LOST), z_m=0.12))
+    assert "heartbeat lost" in hb.lower() and "Driver" not in hb
+    hot = one(table(500, mode=Mode.STANCE, faults=0, z_m=0.1, temp_tail_b_c=limit + 5))
+    assert f"tail_b at {limit + 5:.0f} °C, past its {limit:.0f} °C limit" in hot
+    at_limit = table(500, mode=Mode.STANCE, faults=0, z_m=0.1, temp_tail_b_c=limit)
+    assert views.alarms(at_limit, profile, now=now) == []  # the limit itself is allowed
+    # the robot on its boom cannot be below the ground, above the boom's reach, or upside down
+    assert "below the ground" in one(table(500, mode=Mode.STANCE, faults=0, z_m=-1.05))
+    reach = profile.boom.pivot_height_m + profile.boom.radius_m
+    assert "above the boom's reach" in one(table(500, mode=1, faults=0, z_m=reach + 0.01))
+    assert "pitched +1.50 rad" in one(table(500, mode=2, faults=0, z_m=0.1, phi1_rad=1.5))
+    assert "Recording failed: OSError: disk full" in one(
+        ok, stats=BusStats(recorder_error="OSError: disk full")
+    )
+    empty = table(0)
+    assert views.alarms(empty, profile, now=now) == ["NO DATA from the robot"]
+    assert views.alarms(empty, profile, now=now, expect_data=False) == []  # compare-only
+    assert views.alarms(empty, profile, now=now, last_seen_unix=now - 3.0)[0].startswith(
+        "STALE — no data for 3.0 s"
+    )
+
+
+def test_temperature_limits_come_from_the_profile(profile):
+    import dataclasses
+
+    warn, limit = views.temp_limits(profile)
+    assert (warn, limit) == (profile.torque.motor_temp_warn_c, profile.torque.motor_temp_limit_c)
+    cooler = dataclasses.replace(
+        profile, torque=dataclasses.replace(profile.torque, motor_temp_limit_c=50.0)
+    )
+    tel = table(500, mode=1, faults=0, z_m=0.1, temp_hip_left_c=55.0)
+    now = tel.meta.t0_unix + tel.t[-1]
+    assert views.alarms(tel, profile, now=now) == []
+    assert any("hip_left at 55 °C" in a for a in views.alarms(tel, cooler, now=now))
+
+
+# ------------------------------------------------------------------------------------- health
+def test_health_per_id_is_one_markdown_table_never_negative(profile):
+    from jerboa_lab.ingest.accounting import BusStats, IdStats
+
+    now = 5000.0
+    st = BusStats(
+        per_id={
+            256: IdStats(256, "Boom", last_t=now + 0.015, dropped=0),  # stamped after "now"
+            18: IdStats(18, "LabHeartbeat", last_t=now - 30.0, dropped=256),
+            0x7FF: IdStats(0x7FF, None),
+        }
+    )
+    md = views.health_markdown(st, table(10), profile, now=now)
+    lines = md.splitlines()
+    i = lines.index("| ID | message | drops | last seen |")
+    rows = lines[i : i + 5]  # header, rule, three rows: consecutive lines make one table
+    assert rows[1] == "|---|---|---|---|" and all(r.startswith("| 0x") for r in rows[2:])
+    assert "| 0x100 | Boom | 0 | 0 ms |" in rows  # never "-15 ms"
+    assert "| 0x012 | LabHeartbeat | — (sent here, paused on purpose) | 30 s |" in rows
+    assert "| 0x7FF | ? | 0 | never |" in rows
+
+
+def test_a_paused_heartbeat_is_not_counted_as_drops(profile):
+    """The accounting reads a counter that resumes +1 after a 25.7 s pause as 256 lost frames
+    (it cannot tell a pause from a loss of 256 k frames); for the lab's own messages, paused on
+    purpose, the Health table shows no drop count. A robot message's real loss still shows."""
+    from jerboa_lab.ingest.accounting import FrameAccounting
+    from jerboa_lab.model.frames import FrameBatch
+
+    codec = profile.codec
+    hb_id, boom_id = profile.frame_id("LabHeartbeat"), profile.frame_id("Boom")
+    t_hb = np.r_[np.arange(20) * 0.1, 1.9 + 25.7 + np.arange(10) * 0.1]
+    c_hb = np.arange(t_hb.size) % 256  # the counter goes on where it stopped
+    t_boom = np.arange(1000) * 0.002
+    keep = np.ones(t_boom.size, bool)
+    keep[500:503] = False  # three Boom frames lost on the wire
+    c_boom = (np.arange(t_boom.size) % 256)[keep]
+    t_boom = t_boom[keep]
+    hb = codec.batch("LabHeartbeat", t_hb, codec.encode_raw("LabHeartbeat", t_hb.size, counter=c_hb))
+    boom = codec.batch("Boom", t_boom, codec.encode_raw("Boom", t_boom.size, counter=c_boom))
+    acc = FrameAccounting(profile)
+    both = FrameBatch.concat([hb, boom])
+    acc.update(both.take(np.argsort(both.t, kind="stable")))
+    st = acc.snapshot()
+    assert st.per_id[hb_id].dropped == 256 and st.per_id[boom_id].dropped == 3
+    md = views.health_markdown(st, table(10), profile, now=float(t_hb[-1]) + 0.05)
+    assert "| 0x012 | LabHeartbeat | — (sent here, paused on purpose) |" in md
+    assert "| 0x100 | Boom | 3 |" in md
+    assert views.lab_sent_messages(profile) == {"EStop", "Arm", "LabHeartbeat", "GainSet"}
