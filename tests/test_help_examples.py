@@ -137,6 +137,8 @@ def inputs(tmp_path_factory) -> Path:
     toml = next((d / "exported").glob("*.toml"))
     for f in (d / "exported").iterdir():
         shutil.copy(f, d / (("my-robot" + f.suffix) if f == toml else f.name))
+    if "catalog" in COMMANDS:  # the catalog's query examples read the lab's catalog
+        _ok(_cli(["catalog", "logs/", "-o", "lab.duckdb", "--no-progress"], d))
     from tests.analysis.test_inertia_cli import hang_log
 
     hang_log(d / "hang.log", seconds=14.0)

@@ -28,7 +28,7 @@ column names the axis a row sweeps; a figure draws the first axis's sweep).
 Outputs (-o, repeatable) by suffix: .png .pdf .svg (the figure), .html (the figure and the
 table), .parquet .csv (the table: one row per point, the varied values then body, duration_s,
 seed, strides, fell, fell_at_s, strides_to_failure, speed_mps, spectral_radius,
-spectral_radius_vertical, apex_z_m, pitch_td_last_rad, pitch_drift_rad_per_stride).
+spectral_radius_vertical, apex_z_m, pitch_td_last_rad, pitch_drift_rad_per_stride, cpu_s).
 --safe-json FILE merges, for this body and each varied quantity, the interval around the
 default where no point fell into FILE: the data the tuning panel checks gains against
 (jerboa_lab/model/data/jerboa-boom-v1.envelope.json; docs/sim2d.md says how it is regenerated).

@@ -7,6 +7,9 @@ Recognised CAN frame channels (one message per frame):
   uint8 dlc; uint8[8] data``. Decoded vectorised: messages of equal length are gathered into a
   byte matrix and every field is a column slice, so reading runs at about mcap's own iteration
   speed. Time: ``header.stamp`` when non-zero, else the MCAP log time.
+- **ROS 2 CAN FD frames** (``can_msgs/msg/FdFrame``, ``ros2_socketcan_msgs/msg/FdFrame``:
+  ``header``, ``id``, ``is_extended``, ``is_error``, ``len``, ``uint8[] data``): decoded one by
+  one through the file's own schema; payloads over 8 bytes are skipped and noted.
 - **JSON frames** (``json``): ``{"timestamp": s, "id": int, "data": [bytes] | "hex" | "base64",
   "dlc"?, "is_extended"?, "is_error"?, "is_rtr"?}`` (aliases listed in docs/recording-format.md);
   a chunk's messages are parsed with one ``json.loads``.

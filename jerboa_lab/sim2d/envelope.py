@@ -25,6 +25,7 @@ Grids run in parallel in worker processes (``jobs``); ``run_grid`` returns a pan
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -160,6 +161,12 @@ def _slope(v: np.ndarray) -> float:
     return abs(float(np.dot(d0, d1) / np.dot(d0, d0)))
 
 
+@functools.lru_cache(maxsize=4)
+def _profile(path: str | None) -> Profile:
+    """The point's profile, parsed once per worker process (TOML + DBC take ~20-150 ms)."""
+    return load_profile(path)
+
+
 def run_point(point: Point) -> dict[str, Any]:
     """Run one grid point headless; the result row (varied values first, then COLUMNS)."""
     from jerboa_lab.sim2d.headless import SimLoop
@@ -167,7 +174,7 @@ def run_point(point: Point) -> dict[str, Any]:
     from jerboa_lab.sim2d.params import SimParams
 
     cpu0 = time.process_time()
-    prof = load_profile(point.profile_path)
+    prof = _profile(point.profile_path)
     gains, over = _overrides(prof, point.values)
     gains = {**point.gains, **gains}
     body = Body.parse(point.body)

@@ -44,7 +44,10 @@ DEBOUNCE_S = 0.005
 
 @dataclass
 class TrueState:
-    """Ground-truth state of the simulated robot (hip frame, conventions of docs/sim2d.md)."""
+    """Ground-truth state of the simulated robot (hip frame, conventions of docs/sim2d.md).
+
+    The default leg length ``theta2 = inf`` means fully extended: :meth:`HopperSim.reset`
+    limits it to the profile's rest length (no leg length is written here)."""
 
     t: float = 0.0
     x: float = 0.0
@@ -55,7 +58,7 @@ class TrueState:
     phi1dot: float = 0.0
     theta1: float = 0.0
     theta1dot: float = 0.0
-    theta2: float = 0.105
+    theta2: float = math.inf
     theta2dot: float = 0.0
     phi2: float = 0.0
     phi2dot: float = 0.0

@@ -22,6 +22,7 @@ from jerboa_lab.ingest import read_frames
 from jerboa_lab.ingest.canlog import write_log
 from jerboa_lab.model.profile import load_profile
 
+pytestmark = pytest.mark.slow
 T0 = 1_765_000_000.0
 
 

@@ -20,6 +20,7 @@ from jerboa_lab.exports import ros2
 from jerboa_lab.ingest import read_frames
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
 
+pytestmark = pytest.mark.slow
 T0 = 1_765_000_000.0
 
 

@@ -130,7 +130,8 @@ the hip, tail level, with the pitch graph gain at its lower bound."""
 def test_planar_with_com_aft_fails_after_about_10_strides(profile, seed):
     """Like the paper's planar robot (about 10 strides before failing, CoM aft of the hip): the
     robot's CoM 11 mm aft and k_g at its lower bound fails after 5 to 20 strides on every seed
-    (measured 8, 13, 10, 10 on seeds 0-3: the band is twice that spread), and what ends it is
+    (measured: 7 on each of seeds 0-3; 8-13 with the earlier t_s = 0.097, so the band allows the
+    paper's "about 10" and that spread either way), and what ends it is
     the pitch: the touchdown pitch swings grow until the body pitches nose-down past 0.35 rad
     (the counterbalanced robot at the same gains hops on: test_envelope)."""
     from jerboa_lab.sim2d.envelope import _overrides

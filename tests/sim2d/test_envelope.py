@@ -143,3 +143,26 @@ def test_grid_in_parallel_equals_serial(profile):
     a, b = (run_grid(pts, jobs=j).drop(columns="cpu_s") for j in (1, 2))
     assert a.equals(b)  # the physics is deterministic: the same table from any number of workers
     assert list(a.k_t) == [9.0, 10.0] and (a.strides > 0).all()
+
+
+def test_envelope_cli_writes_figure_table_and_safe_json_and_refuses_to_overwrite(tmp_path):
+    import json
+
+    import pandas as pd
+
+    from jerboa_lab.cli import main
+
+    png, table, safe = tmp_path / "e.png", tmp_path / "e.parquet", tmp_path / "safe.json"
+    args = ["envelope", "--body", "vertical", "--vary", "k_t=9,10", "--duration", "1.5",
+            "--jobs", "1", "--no-progress", "-o", str(png), "-o", str(table),
+            "--safe-json", str(safe)]  # fmt: skip
+    assert main(args) == 0
+    t = pd.read_parquet(table)
+    assert list(t.k_t) == [9.0, 10.0] and not t.fell.any() and (t.strides > 3).all()
+    assert png.stat().st_size > 10_000
+    doc = json.loads(safe.read_text())
+    assert doc["bodies"]["vertical"]["k_t"] == {
+        "safe": [9.0, 10.0], "values": [9.0, 10.0], "fell": [False, False]
+    }  # fmt: skip
+    assert main(args) == 1  # the outputs exist: refused without --force
+    assert main([*args, "--force"]) == 0
