@@ -106,7 +106,7 @@ def run(seconds: float = 10.0) -> list[Result]:
             ser_f / n_f * per,
             "us/msg",
             reference=ref_f / n_f * per,
-            reference_name="mcap_ros2 writer, dict messages",
+            reference_name="mcap_ros2 Writer.write_message: serialise + write, dict messages",
         ),  # fmt: skip
         Result("ros2: JointState+PoseStamped build", build_t / n_t * per, "us/row"),
         Result("ros2: JointState+PoseStamped serialize_cdr", ser_t / n_t * per, "us/row"),

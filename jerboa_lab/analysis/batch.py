@@ -402,8 +402,13 @@ def run_dask(
     out_dir: str | Path | None = None,
     progress: bool = True,
     client: Any = None,
+    worker: Callable[[str, Any], Any] | None = None,
+    desc: str = "strides (dask)",
 ) -> list[FileResult]:
     """Run the per-file job on a Dask ``distributed`` cluster (the paths must be readable there).
+
+    ``worker`` replaces the stride job by another picklable ``(path, job) -> result`` (the
+    catalogue's indexer).
 
     With ``out_dir`` the tables are written with :func:`write_dataset` as they come back
     (hive partitioning, ``out_dir/file=<key>/part-0.parquet``), which ``pandas.read_parquet``
@@ -423,10 +428,11 @@ def run_dask(
         except OSError as e:
             raise ConfigError(f"cannot reach the Dask scheduler at {address}: {e}") from e
     try:
-        futs = [client.submit(_dask_task, str(p), job, pure=False) for p in paths]
+        task = worker or _dask_task
+        futs = [client.submit(task, str(p), job, pure=False) for p in paths]
         index = {f.key: i for i, f in enumerate(futs)}
         results: list[FileResult | None] = [None] * len(paths)
-        bar = _progress(len(paths), progress, "strides (dask)")
+        bar = _progress(len(paths), progress, desc)
         try:
             for f in as_completed(futs):
                 results[index[f.key]] = f.result()

@@ -204,7 +204,8 @@ def index_file(path: str | Path, job: CatalogJob = CatalogJob()) -> CatalogRow:
     return CatalogRow(str(p), values)
 
 
-def _index_worker(path: str | Path, job: CatalogJob) -> CatalogRow:
+def _index_worker(path: str | Path, job: Any) -> Any:
+    """:func:`index_file` in the batch pool's worker signature."""
     return index_file(path, job)
 
 
@@ -329,13 +330,16 @@ def build_catalog(
     jobs: int | None = None,
     progress: bool = False,
     rebuild: bool = False,
+    dask: str | None = None,
 ) -> CatalogReport:
     """Index every log under ``inputs`` (files, folders, globs) into the catalogue ``db``.
 
     An existing catalogue is updated incrementally (module docstring); ``rebuild`` re-indexes
     every file. A ``db`` that exists but is not a catalogue is refused (InputFormatError).
+    ``dask``: a scheduler address; the files are indexed on its workers (they must see the
+    paths) instead of ``jobs`` local processes.
     """
-    from jerboa_lab.analysis.batch import expand_inputs, file_sha256, run_pool
+    from jerboa_lab.analysis.batch import expand_inputs, file_sha256, run_dask, run_pool
 
     db = Path(db)
     pq = parquet_beside(db)
@@ -368,14 +372,23 @@ def build_catalog(
                     continue
             todo.append(p)
         results: list[Any] = []
-        if todo:
+        if todo and dask:
+            results = run_dask(
+                todo,
+                job,
+                address=dask,
+                progress=progress,
+                worker=_index_worker,
+                desc="catalog (dask)",
+            )
+        elif todo:
             results = run_pool(
                 todo,
                 job,
                 jobs=jobs,
                 progress=progress,
                 worker=_index_worker,
-                desc="catalog",  # type: ignore[arg-type]
+                desc="catalog",
             )
         for r in results:
             v = r.values

@@ -21,9 +21,9 @@ found, and status (ok, warned, empty, failed) with the error of a file that cann
 The catalogue is a DuckDB file (table 'runs'); the same rows are written as Parquet beside it
 (lab.duckdb -> lab.parquet) for pandas, Polars or any SQL engine. Indexing is incremental: a
 file with the size and mtime of its row is skipped unread, one whose content hash is unchanged
-is skipped too; the others are indexed in --jobs worker processes. Rows of files that no longer
-exist are dropped. OUT is updated in place when it is a catalogue; a file that is not one is
-replaced only with --force. --rebuild re-indexes every file. Exit 2 when some file could not
+is skipped too; the others are indexed in --jobs worker processes (or on a Dask cluster with
+--dask ADDRESS). Rows of files that no longer exist are dropped. OUT is updated in place when
+it is a catalogue; a file that is not one is replaced only with --force. --rebuild re-indexes every file. Exit 2 when some file could not
 be read (each is named on stderr and listed in the catalogue with status 'failed').
 
 Given one catalogue (.duckdb or its .parquet) and no -o, lists its runs: --where takes any
@@ -33,6 +33,7 @@ prints CSV.
 examples:
   jerboa-lab catalog logs/ day2/ -o lab.duckdb
   jerboa-lab catalog logs/ 'archive/**/*.log' -o lab.duckdb --jobs 2
+  jerboa-lab catalog archive/ -o lab.duckdb --dask tcp://127.0.0.1:8786
   jerboa-lab catalog lab.duckdb --where "body='planar' and k_p>0.2"
   jerboa-lab catalog lab.duckdb --where "strides_valid > 5" --columns name,body,kappa_mean --csv
   duckdb lab.duckdb -c "select body, avg(kappa_mean) from runs group by body"
@@ -57,6 +58,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--jobs", "-j", type=int, default=None, metavar="N", help="processes (default: all cores)"
     )
     p.add_argument("--profile", metavar="PROFILE", help="robot profile for logs that carry none")
+    p.add_argument(
+        "--dask",
+        metavar="ADDRESS",
+        help="index on a Dask scheduler's workers, e.g. tcp://host:8786 (they must see the paths)",
+    )
     p.add_argument("--rebuild", action="store_true", help="re-index every file, changed or not")
     p.add_argument(
         "-f", "--force", action="store_true",
@@ -101,6 +107,7 @@ def _build(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         progress=not args.no_progress,
         rebuild=args.rebuild,
+        dask=args.dask,
     )
     for path in rep.failed:
         print(f"jerboa-lab: {path}: not indexed: see its row (status 'failed')", file=sys.stderr)

@@ -9,7 +9,11 @@ tick, and drawing its provisional newest rows too, so the page shows frames a fe
 the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
 a second and the analysis panels every ``analysis_period_s``. Each tick's messages go out as
 one batch (``server.atomic()``), so the browser draws them in one frame.
-The per-browser controls live in :mod:`jerboa_lab.webui.gains`.
+The alarm banner (:func:`jerboa_lab.webui.views.alarms`: FAULT, e-stop, heartbeat lost, stale
+data, motor temperature, implausible pose, recorder failure) is pinned over every tab and updated
+with the page; the stride table is the session's (:class:`~jerboa_lab.webui.template_panel.
+SessionStrides`), numbered from its first touchdown. The per-browser controls live in
+:mod:`jerboa_lab.webui.gains`.
 
 The feed is anything with ``telemetry_window(seconds) -> Telemetry`` and, optionally,
 ``provisional_window(seconds)``, ``add_batch_tap(fn)`` / ``remove_batch_tap(fn)``, ``stats()``,
@@ -27,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import Profile
 from jerboa_lab.webui import sagittal, template_panel, views
 from jerboa_lab.webui.app import LabApp
@@ -379,6 +384,16 @@ class Dashboard:
             return None, None
         i = int(known[-1])
         return int(mode[i]), int(armed[i])
+
+    def body(self) -> str | None:
+        """The body the robot reports (ControllerState.body) in its newest sample, as a label
+        (``point-mass`` ...); None while unknown. The gain panel checks gains against it."""
+        tel = self.feed.telemetry_window(3.0)
+        if not len(tel) or "body" not in tel.columns:
+            return None
+        code = tel.columns["body"]
+        known = np.flatnonzero((code >= 1) & (code <= 3))
+        return Body(int(code[known[-1]])).label if known.size else None
 
     def update(self) -> None:
         """One page update: scene + time series; health and analysis when due."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -70,6 +70,9 @@ class DashboardSession:
                 status=lambda: holder["dash"].status() if "dash" in holder else (None, None),
             )
             self.closers.append(self.app.stop)
+            self.app.gain_warnings = lambda gains: envelope_warnings(
+                self.profile, holder["dash"].body() if "dash" in holder else None, gains
+            )
             ov = Overlay(self.profile, self.predictor) if self.overlay and self.predictor else None
             self.dashboard = Dashboard(self.app, self.feed, self.profile, overlay=ov)
             self.closers.append(self.dashboard.stop)  # safe before start: stops what started
@@ -124,3 +127,13 @@ class DashboardSession:
             fn = self.closers.pop()
             with contextlib.suppress(Exception):
                 fn()
+
+
+def envelope_warnings(profile: Profile, body: str | None, gains: Mapping[str, float]) -> list[str]:
+    """The tuning panel's warnings: gains outside the stability envelope of the robot's body
+    (:func:`jerboa_lab.model.envelope.check_gains`), shown before anything is sent."""
+    from jerboa_lab.model.envelope import check_gains
+
+    if body is None:
+        return ["the robot has not reported its body yet: gains not checked against the envelope"]
+    return check_gains(profile, body, gains)

@@ -448,32 +448,39 @@ def last_gain_change_t(strides: Any, ignore: tuple[str, ...] = ("leap",)) -> flo
     return float(strides["t_td"].to_numpy(float)[changed[-1] + 1])
 
 
+STRIDE_TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("stride", "stride", "{:.0f}"),
+    ("t_td", "TD at (s)", "{:.2f}"),
+    ("stance_s", "stance (s)", "{:.3f}"),
+    ("flight_s", "flight (s)", "{:.3f}"),
+    ("apex_z", "apex z (m)", "{:.3f}"),
+    ("kappa", "κ", "{:.3f}"),
+    ("speed_mean", "speed (m/s)", "{:.2f}"),
+    ("beta_td", "TD angle (rad)", "{:.3f}"),
+)
+"""(column, heading with unit, format) of the live stride table."""
+
+
 def stride_table_markdown(strides: Any, n: int = 8) -> str:
-    """The last ``n`` strides as a markdown table."""
+    """The last ``n`` strides as a markdown table: headings with units, and for an invalid
+    stride the reason it is invalid (the stride table's ``reason``) instead of ``valid False``."""
     if strides is None or len(strides) == 0:
         return "*no strides yet*"
-    cols = [
-        ("stride", "{:.0f}"),
-        ("t_td", "{:.2f}"),
-        ("stance_s", "{:.3f}"),
-        ("flight_s", "{:.3f}"),
-        ("apex_z", "{:.3f}"),
-        ("kappa", "{:.3f}"),
-        ("speed_mean", "{:.2f}"),
-        ("beta_td", "{:.3f}"),
-        ("valid", "{}"),
-    ]
-    cols = [(c, f) for c, f in cols if c in strides]
-    head = "| " + " | ".join(c for c, _ in cols) + " |"
-    sep = "|" + "---|" * len(cols)
+    cols = [c for c in STRIDE_TABLE_COLUMNS if c[0] in strides]
+    has_valid = "valid" in strides
+    head = "| " + " | ".join(h for _, h, _ in cols) + (" | valid |" if has_valid else " |")
+    sep = "|" + "---|" * (len(cols) + int(has_valid))
     rows = []
     for _, r in strides.tail(n).iterrows():
         cells = []
-        for c, f in cols:
+        for c, _, f in cols:
             v = r[c]
             try:
                 cells.append(f.format(v))
             except (TypeError, ValueError):
                 cells.append(str(v))
+        if has_valid:
+            why = str(r.get("reason", "") or "").replace("+", ", ")
+            cells.append("yes" if bool(r["valid"]) else f"no: {why or 'invalid'}")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join([head, sep, *rows])

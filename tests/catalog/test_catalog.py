@@ -141,3 +141,21 @@ def test_output_that_is_not_a_catalogue_is_refused(lab, tmp_path, capsys) -> Non
     assert "--force" in capsys.readouterr().err and db.read_bytes() == b"someone's file"
     assert main(["catalog", str(lab / "a.mcap"), "-o", str(db), "--no-progress", "--force"]) == 0
     assert list(query_catalog(db, None)["name"]) == ["a.mcap"]
+
+
+def test_dask_indexes_the_same_rows(lab, tmp_path) -> None:
+    """--dask: the same indexer on a LocalCluster bound to 127.0.0.1 gives the same rows."""
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    local, remote = tmp_path / "local.duckdb", tmp_path / "remote.duckdb"
+    build_catalog([lab], local, jobs=1)
+    with LocalCluster(
+        host="127.0.0.1", protocol="tcp", n_workers=1, threads_per_worker=2, processes=False,
+        dashboard_address=None,
+    ) as c:  # fmt: skip
+        rep = build_catalog([lab], remote, dask=c.scheduler_address)
+    assert len(rep.indexed) == 6
+    a, b = query_catalog(local, None), query_catalog(remote, None)
+    cols = ["path", "sha256", "status", "body", "k_p", "strides", "strides_valid", "kappa_mean"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])

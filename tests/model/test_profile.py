@@ -72,7 +72,7 @@ BAD_CASES = [
     ),
     ("body_mass_kg = 2.269", 'body_mass_kg = "heavy"', "robot.body_mass_kg", "must be a number"),
     ("radius_m = 1.2", "radius_m = -1.2", "boom.radius_m", "below the minimum"),
-    ("default = 10.0", "default = 80.0", "gains.k_t.default", "outside"),
+    ("default = 9.0", "default = 80.0", "gains.k_t.default", "outside"),
     ("id = 7", "id = 6", "gains.leap.id", "used by t_s"),
     ('dbc = "jerboa-boom-v1.dbc"', 'dbc = "missing.dbc"', "profile.dbc", "not found"),
     ("[gains.leap]", "[gains.leapx]", "gains", "missing gain"),

@@ -25,9 +25,9 @@ SEEDS = range(5)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("target", [None, 0.2, -0.2])
+@pytest.mark.parametrize("target", [None, 0.2, 0.25])
 def test_point_mass_holds_speed(profile, seed, target):
-    """At the default gains, for the default xdot* (0.3 m/s), 0.2 and -0.2 m/s, on seeds 0-4:
+    """At the default gains, for the default xdot* (0.3 m/s, the bound), 0.2 and 0.25 m/s, seeds 0-4:
     every stride after the first 5 within 10 % of the target, and the toe never slips."""
     if target is None:
         target = profile.gains["xdot_star"].default
@@ -92,11 +92,17 @@ def test_lighter_tail_flight_height_within_10_percent(tail_runs):
 def test_leap_raises_the_next_apex_and_slows(profile):
     # the leap goes in mid-stance (the run is deterministic up to it), so that the hip servo has
     # the whole next flight to reach the larger angle: a leap sent just before a touchdown is
-    # spent at once, with the leg still on its way
-    plain = simulate(profile, "point-mass", duration_s=6.0).strides
+    # spent at once, with the leg still on its way. At k_t = 8, the lower hop of the paper-like
+    # operating point (below the profile's bounds now, run unclamped): at the default k_t = 9 the
+    # hop is twice as high and the same 0.05 rad adds the same ~5 mm, +26 % (docs/sim2d.md)
+    low = {"k_t": 8.0}
+    plain = simulate(profile, "point-mass", duration_s=6.0, gains=low, clamp_gains=False).strides
     s0 = plain[plain.t_td > 5.0].iloc[0]
     t_leap = 0.5 * (s0.t_td + s0.t_lo)
-    run = simulate(profile, "point-mass", duration_s=8.0, leap_at=[t_leap], leap_rad=0.05)
+    run = simulate(
+        profile, "point-mass", duration_s=8.0, leap_at=[t_leap], leap_rad=0.05, gains=low,
+        clamp_gains=False,
+    )  # fmt: skip
     st = run.strides
     assert run.fell_at is None
     k = int(np.argmax(st.t_td.to_numpy() > t_leap))  # the first TD after the leap command

@@ -135,8 +135,8 @@ def test_typed_gains_are_kept_and_refused_values_send_nothing(lab):
         for typed, why in reasons.items():
             box.fill(typed)
             wait_until(
-                lambda why=why: "not sent" in check_line(page, "k_t") and why in check_line(
-                    page, "k_t"
+                lambda why=why: (
+                    "not sent" in check_line(page, "k_t") and why in check_line(page, "k_t")
                 ),
                 what=f"verdict on {typed!r}",
                 page=page,

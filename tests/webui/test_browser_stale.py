@@ -60,7 +60,8 @@ def test_silent_bus_turns_the_page_stale_and_it_recovers():
 
     profile = load_profile()
     tel = run_simulation(SimRequest(body="point-mass", n_strides=80), profile)
-    feed = SwitchableFeed(ReplayFeed(tel, speed=0.5))  # ~37 s of replay
+    # ~75 s of replay: a CPU-starved browser (two busy cores) must not see the replay end
+    feed = SwitchableFeed(ReplayFeed(tel, speed=0.25))
     web = open_server(port=free_port())
     app = LabApp(web, profile, None)
     dash = Dashboard(app, feed, profile, overlay=None).start()

@@ -291,7 +291,9 @@ def test_a_paused_heartbeat_is_not_counted_as_drops(profile):
     keep[500:503] = False  # three Boom frames lost on the wire
     c_boom = (np.arange(t_boom.size) % 256)[keep]
     t_boom = t_boom[keep]
-    hb = codec.batch("LabHeartbeat", t_hb, codec.encode_raw("LabHeartbeat", t_hb.size, counter=c_hb))
+    hb = codec.batch(
+        "LabHeartbeat", t_hb, codec.encode_raw("LabHeartbeat", t_hb.size, counter=c_hb)
+    )
     boom = codec.batch("Boom", t_boom, codec.encode_raw("Boom", t_boom.size, counter=c_boom))
     acc = FrameAccounting(profile)
     both = FrameBatch.concat([hb, boom])
@@ -302,3 +304,21 @@ def test_a_paused_heartbeat_is_not_counted_as_drops(profile):
     assert "| 0x012 | LabHeartbeat | — (sent here, paused on purpose) |" in md
     assert "| 0x100 | Boom | 3 |" in md
     assert views.lab_sent_messages(profile) == {"EStop", "Arm", "LabHeartbeat", "GainSet"}
+
+
+def test_stride_table_says_why_a_stride_is_invalid():
+    df = pd.DataFrame(
+        {
+            "stride": [41, 42],
+            "t_td": [95.02, 95.25],
+            "apex_z": [0.131, 0.128],
+            "kappa": [1.01, 0.35],
+            "valid": [True, False],
+            "reason": ["", "long_flight+slip"],
+        }
+    )
+    md = views.stride_table_markdown(df)
+    lines = md.splitlines()
+    assert lines[0] == "| stride | TD at (s) | apex z (m) | κ | valid |"
+    assert lines[2] == "| 41 | 95.02 | 0.131 | 1.010 | yes |"
+    assert lines[3] == "| 42 | 95.25 | 0.128 | 0.350 | no: long_flight, slip |"
