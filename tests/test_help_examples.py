@@ -143,7 +143,6 @@ def inputs(tmp_path_factory) -> Path:
 
     hang_log(d / "hang.log", seconds=14.0)
     _ok(_cli(["convert", "hang.log", "-o", "hang.mcap"], d))
-    _ok(_cli(["catalog", "logs", "-o", "lab.duckdb", "--no-progress"], d))  # the one to query
     return d
 
 

@@ -132,9 +132,8 @@ def _refuse_non_catalog(out: Path, force: bool) -> None:
 
     pq = parquet_beside(out)
     if not out.exists():
-        refuse_existing(pq, force)  # a Parquet file there is someone else's
-        if pq.exists():
-            pq.unlink()
+        if pq.exists() and not _is_catalog_parquet(pq):
+            refuse_existing(pq, force)  # a Parquet file there that is someone else's
         return
     try:
         con = duckdb.connect(str(out), read_only=True)
@@ -147,6 +146,17 @@ def _refuse_non_catalog(out: Path, force: bool) -> None:
     if tables and TABLE not in tables:
         refuse_existing(out, force)
         out.unlink()
+
+
+def _is_catalog_parquet(pq: Path) -> bool:
+    """A Parquet copy of a catalogue (it is rewritten with its DuckDB file)."""
+    import pyarrow.parquet as papq
+
+    try:
+        names = set(papq.read_schema(pq).names)
+    except (OSError, ValueError):
+        return False
+    return {"path", "sha256", "mtime_ns", "indexed_unix_s"} <= names
 
 
 def _query(args: argparse.Namespace) -> int:

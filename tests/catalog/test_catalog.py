@@ -141,6 +141,14 @@ def test_output_that_is_not_a_catalogue_is_refused(lab, tmp_path, capsys) -> Non
     assert "--force" in capsys.readouterr().err and db.read_bytes() == b"someone's file"
     assert main(["catalog", str(lab / "a.mcap"), "-o", str(db), "--no-progress", "--force"]) == 0
     assert list(query_catalog(db, None)["name"]) == ["a.mcap"]
+    # the catalogue's own Parquet copy without its DuckDB file: rewritten; someone's Parquet: kept
+    db.unlink()
+    assert main(["catalog", str(lab / "b.mcap"), "-o", str(db), "--no-progress"]) == 0
+    assert list(pd.read_parquet(parquet_beside(db))["name"]) == ["b.mcap"]
+    other = tmp_path / "x.duckdb"
+    pd.DataFrame({"a": [1]}).to_parquet(parquet_beside(other))
+    assert main(["catalog", str(lab / "a.mcap"), "-o", str(other), "--no-progress"]) == 1
+    assert "x.parquet exists" in capsys.readouterr().err
 
 
 def test_dask_indexes_the_same_rows(lab, tmp_path) -> None:
