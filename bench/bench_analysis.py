@@ -79,7 +79,7 @@ def part1(repeat: int) -> tuple[float, float, int]:
 
 
 def _write_files(folder: Path, n_files: int, minutes: float) -> list[Path]:
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
     from jerboa_lab.model.frames import FrameBatch
 
     prof, _, frames, _ = _base()

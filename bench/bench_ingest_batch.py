@@ -145,15 +145,16 @@ def third_party_slice(kind: str, fb: FrameBatch, path: Path) -> tuple[float, flo
 
     from mcap.writer import Writer
 
-    from jerboa_lab.ingest import mcap_thirdparty as tp
+    from jerboa_lab.ingest.mcap import read_mcap
+    from jerboa_lab.ingest.mcap.decoders import cdr, protobuf
 
     ids, dl, data = fb.arb_id.tolist(), fb.dlc.tolist(), fb.data
     if kind == "ros2":
-        schema = ("can_msgs/msg/Frame", "ros2msg", tp.ROS2_FRAME_MSGDEF.encode())
+        schema = ("can_msgs/msg/Frame", "ros2msg", cdr.ROS2_FRAME_MSGDEF.encode())
         enc = "cdr"
 
         def payload(i: int, t: float) -> bytes:
-            return tp.encode_ros2_frame(t, ids[i], bytes(data[i, : dl[i]]))
+            return cdr.encode_ros2_frame(t, ids[i], bytes(data[i, : dl[i]]))
     elif kind == "json":
         schema, enc = None, "json"
 
@@ -162,10 +163,10 @@ def third_party_slice(kind: str, fb: FrameBatch, path: Path) -> tuple[float, flo
                 {"timestamp": t, "id": ids[i], "data": data[i, : dl[i]].tolist()}
             ).encode()
     else:
-        schema, enc = (tp.PROTO_FRAME_NAME, "protobuf", tp.PROTO_FRAME_FDS), "protobuf"
+        schema, enc = (protobuf.PROTO_FRAME_NAME, "protobuf", protobuf.PROTO_FRAME_FDS), "protobuf"
 
         def payload(i: int, t: float) -> bytes:
-            return tp.encode_protobuf_frame(t, ids[i], bytes(data[i, : dl[i]]))
+            return protobuf.encode_protobuf_frame(t, ids[i], bytes(data[i, : dl[i]]))
 
     with path.open("wb") as f:
         w = Writer(f)
@@ -178,7 +179,7 @@ def third_party_slice(kind: str, fb: FrameBatch, path: Path) -> tuple[float, flo
         w.finish()
     (n_raw, _), _ = timed(mcap_raw_iteration, path)
     t_raw = CPU["mcap_raw_iteration"]
-    res, _ = timed(tp.read_mcap, path)
+    res, _ = timed(read_mcap, path)
     t_ours = CPU["read_mcap"]
     assert len(res.frames) == len(fb) == n_raw, (len(res.frames), len(fb), n_raw)
     assert np.array_equal(res.frames.data, fb.data) and np.array_equal(res.frames.arb_id, fb.arb_id)
@@ -196,7 +197,7 @@ def cache_dir() -> Path:
 
 def write_recording(path: Path, profile, fb: FrameBatch) -> None:
     """The frames through RecordingWriter in 10 s batches, as a converter hands them over."""
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
 
     tmp = path.with_suffix(".partial")
     with RecordingWriter(tmp, profile, metadata={"body": "planar", "notes": "benchmark"}) as w:
@@ -216,7 +217,7 @@ def bus_key(profile) -> str:
 
 def recording(profile, minutes: float) -> tuple[Path, int]:
     """A cached synthetic recording of ``minutes`` of the bus, and its frame count."""
-    from jerboa_lab.ingest.mcapfmt import FORMAT_VERSION
+    from jerboa_lab.ingest.mcap import FORMAT_VERSION
 
     key = f"{bus_key(profile)}-v{FORMAT_VERSION}-s{SYNTH_VERSION}"
     path = cache_dir() / f"bus-{minutes:g}min-{key}.mcap"
@@ -247,7 +248,7 @@ def cpu_repeats(fn, repeats: int, budget_s: float) -> list[float]:
 
 def batch_ingest(path: Path, profile, n: int) -> None:
     """The batch path measured: CRC-validated read of the recording, then the telemetry table."""
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.convert import frames_to_telemetry
 
     rec = read_recording(path)
@@ -266,7 +267,7 @@ def run(
     budget_s: float = 60.0,
 ) -> list[Result]:
     """Batch ingest figures beside their references, measured in this run on the same data."""
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.convert import frames_to_telemetry
 
     prof = load_profile()
@@ -404,7 +405,7 @@ def main() -> None:
             )
         return
 
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_recording
+    from jerboa_lab.ingest.mcap import RecordingWriter, read_recording
     from jerboa_lab.model.convert import frames_to_telemetry
 
     prof = load_profile()

@@ -34,7 +34,7 @@ def measure(
     minutes: float, profile, repeats: int, budget_s: float
 ) -> tuple[int, list[float], list[float]]:
     """Frames, and CPU seconds of read and of telemetry conversion per repeat."""
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.convert import frames_to_telemetry
 
     path, n = recording(profile, minutes)
@@ -102,7 +102,7 @@ def run(
     repeats: int = 5, lengths_min: tuple[float, ...] = LENGTHS_MIN, budget_s: float = 20.0
 ) -> list[Result]:
     """One Result per log length (frames/CPU-s, total time in the note) and the linear fit."""
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.convert import frames_to_telemetry
     from jerboa_lab.model.profile import load_profile
 

@@ -350,7 +350,7 @@ def notifier_phase(profile, rate, seconds: float) -> dict[str, float]:
 
 def decoded_count(path: Path, profile) -> tuple[int, int]:
     """(frames in the recording, frames the codec decodes) read back from disk."""
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     rec = read_recording(path, profile=profile)
     split = profile.codec.split(rec.frames)

@@ -312,7 +312,7 @@ def _sample_loop(
 def _read_back(run: SoakRun, record: Path) -> None:
     from jerboa_lab.errors import JerboaError
     from jerboa_lab.ingest.accounting import account
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.frames import FrameFlags
 
     if not record.exists():

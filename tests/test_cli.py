@@ -47,7 +47,7 @@ def test_sigterm_closes_a_recording_cleanly(tmp_path):
     import signal
     import time
 
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     out = tmp_path / "term.mcap"
     p = subprocess.Popen(

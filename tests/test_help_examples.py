@@ -125,6 +125,7 @@ def inputs(tmp_path_factory) -> Path:
     _ok(_cli(["convert", "run.mcap", "-o", "run.log"], d))
     _ok(_cli(["convert", "run.mcap", "-o", "capture.asc"], d))
     _ok(_cli(["sim", "--still", "--duration", "5", "-o", "fixture.mcap", "--no-progress"], d))
+    shutil.copy(d / "fixture.mcap", d / "still.mcap")  # sim --help's calibrate line reads it
     for sub in ("logs", "day2", "archive/2026"):
         (d / sub).mkdir(parents=True)
     shutil.copy(d / "run.mcap", d / "logs" / "run.mcap")
@@ -199,10 +200,13 @@ def test_help_example_runs(inputs, tmp_path, command, example):
             for flag in OUTPUT_FLAGS:  # an output the example writes is not one of the inputs
                 if flag in args:
                     out = tmp_path / args[args.index(flag) + 1]
-                    if out.is_dir():
-                        shutil.rmtree(out)
-                    elif out.exists():
-                        out.unlink()
+                    # the catalog writes its Parquet copy beside the DuckDB file
+                    extra = [out.with_suffix(".parquet")] if out.suffix == ".duckdb" else []
+                    for o in (out, *extra):
+                        if o.is_dir():
+                            shutil.rmtree(o)
+                        elif o.exists():
+                            o.unlink()
             r = _cli(_bounded(args, port), tmp_path)
             _ok(r)
             if stdout_to:

@@ -250,7 +250,7 @@ def _progress(total: int, enabled: bool, desc: str) -> Any:
 
 WORKER_MODULES: tuple[str, ...] = (
     "jerboa_lab.analysis.strides",
-    "jerboa_lab.ingest.mcapfmt",
+    "jerboa_lab.ingest.mcap",
     "jerboa_lab.ingest.canlog",
     "jerboa_lab.model.convert",
     "pandas",

@@ -182,7 +182,7 @@ def write_mcap(
     import numpy as np
     from tqdm import tqdm
 
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
     from jerboa_lab.model.profile import load_profile
 
     prof = load_profile(profile) if profile is not None else (info.profile or load_profile())

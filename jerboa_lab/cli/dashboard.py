@@ -18,6 +18,9 @@ The web dashboard (the same page as 'jerboa-lab demo') on one of:
   --replay FILE.mcap  a recording played back through the same views (read-only), --speed X
   --compare A B ...   recordings side by side in the Compare tab, grouped by body, tail mass,
                       file or gain (can be combined with --can or --replay)
+  --compare-catalog lab.duckdb --where "body='planar'"
+                      the Compare tab's runs chosen by a query of an experiment catalogue
+                      (jerboa-lab catalog); with --compare, both sets
 
 Every control that can move a motor is locked until you paste the control token printed here
 (or set with --token); the red E-STOP works without it. A software e-stop does not replace the
@@ -28,6 +31,7 @@ examples:
   jerboa-lab dashboard --can socketcand:127.0.0.1:29536
   jerboa-lab dashboard --replay session.mcap --speed 2
   jerboa-lab dashboard --compare planar.mcap point-mass.mcap --port 8081
+  jerboa-lab dashboard --compare-catalog lab.duckdb --where "body='planar' and k_p>0.2"
 """
 
 
@@ -37,6 +41,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--replay", metavar="FILE.mcap", help="play a recording back")
     p.add_argument(
         "--compare", nargs="+", metavar="FILE.mcap", default=[], help="recordings to compare"
+    )
+    p.add_argument(
+        "--compare-catalog",
+        metavar="LAB.duckdb",
+        help="choose the Compare tab's runs from this catalogue (jerboa-lab catalog)",
+    )
+    p.add_argument(
+        "--where", metavar="SQL", help="with --compare-catalog: the runs to compare (SQL condition)"
     )
     p.add_argument("--record", metavar="FILE.mcap", help="record the live bus (with --can)")
     add_force(p, "the --record file")
@@ -52,12 +64,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_foxglove_arguments(p)
 
 
+def compare_paths(args: argparse.Namespace) -> list[str]:
+    """The Compare tab's recordings: ``--compare`` files, then the ``--compare-catalog`` runs
+    matching ``--where`` (in the catalogue's path order; runs it lists as failed are left out)."""
+    from jerboa_lab.errors import ConfigError
+
+    paths = [str(p) for p in args.compare]
+    if args.where and not args.compare_catalog:
+        raise ConfigError("--where chooses runs of a catalogue: give --compare-catalog LAB.duckdb")
+    if not args.compare_catalog:
+        return paths
+    from jerboa_lab.analysis.catalog import query_catalog
+
+    rows = query_catalog(args.compare_catalog, args.where)
+    rows = rows[rows["status"] != "failed"]
+    if rows.empty:
+        raise ConfigError(f"{args.compare_catalog}: no readable run matches --where {args.where!r}")
+    return paths + [p for p in rows["path"].tolist() if p not in paths]
+
+
 def run(args: argparse.Namespace) -> int:
     from jerboa_lab.cli import simbridge
     from jerboa_lab.errors import ConfigError
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.webui.session import DashboardSession
 
+    args.compare = compare_paths(args)
     if not (args.can or args.replay or args.compare):
         raise ConfigError("give --can SPEC, --replay FILE.mcap or --compare FILE.mcap ...")
     if args.record and not args.can:
@@ -112,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
             compare_paths=args.compare,
             simulator=simbridge.run_simulation,
             predictor=simbridge.predict_stride,
+            full_model=simbridge.full_model_for_table,
         ).start()
         fox = start_foxglove(args, profile, feed)
         session.announce(sys.stdout, [*extra, *fox[2]])

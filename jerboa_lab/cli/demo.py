@@ -127,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
             label="Jerboa Lab demo",
             simulator=simbridge.run_simulation,
             predictor=simbridge.predict_stride,
+            full_model=simbridge.full_model_for_table,
         ).start()
         fox = start_foxglove(args, profile, src)
         # The robot starts armed in flight (a disarmed robot just falls over), and the app arms

@@ -29,11 +29,11 @@ examples:
   jerboa-lab fidelity                                   # markdown table on stdout
   jerboa-lab fidelity --bodies vertical --duration 20   # one body, shorter runs
   jerboa-lab fidelity --jobs 2 -o fidelity.md           # the table of docs/fidelity.md
-  jerboa-lab fidelity --point k_t=9,k_p=0.3 --point k=20,k_g=15 -o fidelity.csv
+  jerboa-lab fidelity --point k_t=10,k_p=0.3 --point k=20,k_g=15 -o fidelity.csv
 """
 
 BODIES = ("vertical", "point-mass", "planar")
-DEFAULT_POINTS = ("", "k_t=9,k_p=0.3", "k=20,k_g=15")
+DEFAULT_POINTS = ("", "k_t=10,k_p=0.3", "k=20,k_g=15")
 KAPPA_TOL = 0.02
 RADIUS_TOL = 0.05
 
@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="bodies to run (default: all three)")  # fmt: skip
     p.add_argument("--point", action="append", metavar="GAINS", default=None,
                    help="an operating point as gain=value[,gain=value] (repeatable; default: the "
-                        "profile's gains, k_t=9,k_p=0.3, k=20,k_g=15; '' is the default gains)")  # fmt: skip
+                        "profile's gains, k_t=10,k_p=0.3, k=20,k_g=15; '' is the default gains)")  # fmt: skip
     p.add_argument("--duration", type=float, default=30.0, metavar="S",
                    help="simulated seconds per measurement run (default 30)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of the measurement runs")

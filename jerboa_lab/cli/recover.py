@@ -45,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jerboa_lab.cli._common import bar, refuse_existing
-    from jerboa_lab.ingest.mcap_recover import recover_mcap
+    from jerboa_lab.ingest.mcap import recover_mcap
 
     src, out = Path(args.input), Path(args.output)
     if out.suffix.lower() != ".mcap":

@@ -34,7 +34,7 @@ Two ways to run it:
     jerboa-lab sim --body planar --duration 60 -o run.mcap
     jerboa-lab sim --body point-mass --duration 30 --gain xdot_star=-0.2 --noise 2 -o back.mcap
     jerboa-lab sim --body vertical --duration 20 --drop-fraction 0.01 -o drops.log
-    jerboa-lab sim --body planar --com-offset 0.012 --duration 30 -o aft.blf   # CoM 8 mm aft
+    jerboa-lab sim --body planar --com-offset 0.017 --duration 30 -o aft.blf   # CoM 3 mm aft
   The file holds the robot's frames, timestamped as a bus recorder would see them, and, kept
   apart from them, the ground truth: body, parameters, gains and seed, true touchdown/liftoff
   times, the true state at every tick and the true per-stride w, kappa and a in the stride-table

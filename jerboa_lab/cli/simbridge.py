@@ -1,8 +1,8 @@
-"""The simulator as the web UI sees it: the two callables the CLI hands to a dashboard session.
+"""The simulator as the web UI sees it: the callables the CLI hands to a dashboard session.
 
 ``jerboa_lab.webui`` never imports ``sim2d`` (data flows one way; the simulator is a source like
-any robot). The dashboard's overlay and the Compare tab's Simulate panel take these functions as
-arguments instead; ``demo`` and ``dashboard`` pass them in. Both are module-level, so the Compare
+any robot). The dashboard's overlay, the Compare tab's Simulate panel and its full-model verdict
+column take these functions as arguments instead; ``demo`` and ``dashboard`` pass them in. Both are module-level, so the Compare
 panel can run :func:`run_simulation` in a spawned child process.
 """
 
@@ -57,3 +57,11 @@ def run_simulation(req: Any, profile: Profile) -> Any:
     tel = frames_to_telemetry(frames, profile, source=req.label)
     tel.meta.extra.update({"body": Body.parse(req.body).label, "tail_mass_kg": req.tail_mass_kg})
     return tel
+
+
+def full_model_for_table(table: Any, profile: Profile) -> Any:
+    """The full model (kick experiments on the sim) at each body of a stride table, for the
+    Compare tab's verdict column: ``sim2d.returnmap.full_model_for_table``."""
+    from jerboa_lab.sim2d.returnmap import full_model_for_table as fm
+
+    return fm(table, profile)

@@ -817,7 +817,7 @@ class RecordingExport:
 
 
 def writer_sink(writer: Any) -> Any:
-    """A ``write(message)`` into a :class:`~jerboa_lab.ingest.mcapfmt.RecordingWriter`."""
+    """A ``write(message)`` into a :class:`~jerboa_lab.ingest.mcap.RecordingWriter`."""
 
     def write(m: Message) -> None:
         c = m.channel

@@ -77,13 +77,13 @@ def file_kind(path: str | Path) -> str:
 
 
 def _read_mcap(path: Path, profile: Any, mapping: Any, progress: bool) -> Any:
-    """Any MCAP (ours, third-party CAN frames, mapped signals) through ``mcapfmt.read_mcap``."""
-    from jerboa_lab.ingest import mcapfmt
+    """Any MCAP (ours, third-party CAN frames, mapped signals) through ``ingest.mcap.read_mcap``."""
+    from jerboa_lab.ingest.mcap import read_mcap
     from jerboa_lab.model.profile import load_profile
 
     prof = load_profile(profile) if profile is not None else None
     progress = progress and path.stat().st_size > 20e6  # a bar only where reading takes a while
-    return mcapfmt.read_mcap(path, profile=prof, mapping=mapping, progress=progress)
+    return read_mcap(path, profile=prof, mapping=mapping, progress=progress)
 
 
 def _flat_metadata(md: Any) -> dict[str, str]:

@@ -1,7 +1,7 @@
 """Live frames -> our MCAP recording, on its own thread so that disk never slows the receive path.
 
 :class:`Recorder` takes batches from the live source's pump (:meth:`submit` only appends to a
-queue) and writes them with :class:`jerboa_lab.ingest.mcapfmt.RecordingWriter`. Control frames
+queue) and writes them with :class:`jerboa_lab.ingest.mcap.RecordingWriter`. Control frames
 that matter when reading an experiment later — GainSet, GainAck, Arm and EStop, whether sent by
 this host or received — are also written as events with their decoded values, so a tuning session
 reads as a list of changes without decoding the raw frames.
@@ -126,7 +126,7 @@ class Recorder:
                 log.exception("closing %s after a failed write", self.path)
 
     def start(self) -> Recorder:
-        from jerboa_lab.ingest.mcapfmt import RecordingWriter
+        from jerboa_lab.ingest.mcap import RecordingWriter
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:

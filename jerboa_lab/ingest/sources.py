@@ -81,7 +81,7 @@ def open_source(spec: str | Path, **kwargs: Any) -> Source:
 
 
 class McapSource(Source):
-    """Raw CAN frames of an MCAP file (ours or third-party), read by ``ingest.mcapfmt``."""
+    """Raw CAN frames of an MCAP file (ours or third-party), read by ``ingest.mcap``."""
 
     kind = "mcap"
 
@@ -92,7 +92,7 @@ class McapSource(Source):
         self.result: Any = None
 
     def batches(self) -> Iterator[FrameBatch]:
-        from jerboa_lab.ingest.mcapfmt import read_mcap
+        from jerboa_lab.ingest.mcap import read_mcap
 
         self.result = read_mcap(self.path, profile=self.profile, **self.kwargs)
         frames = getattr(self.result, "frames", None)

@@ -158,7 +158,7 @@ def ground_truth(run: Any, shift: float, keep: Any = None) -> dict[str, Any]:
 def _write_mcap(
     out: Path, profile: Any, frames: Any, meta: dict, truth: dict, progress: bool
 ) -> None:
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
 
     bar = None
     if progress:
@@ -225,7 +225,7 @@ def load_ground_truth(path: str | Path) -> dict[str, Any]:
 
     p = Path(path)
     if p.suffix.lower() == ".mcap":
-        from jerboa_lab.ingest.mcapfmt import read_recording
+        from jerboa_lab.ingest.mcap import read_recording
 
         rec = read_recording(p)
         missing = [k for k in ("sim/strides", "sim/state", "sim/events") if k not in rec.tables]

@@ -280,25 +280,34 @@ def summary_markdown(groups: Mapping[str, Sequence[Entry]]) -> str:
 
 
 def verdicts_markdown(groups: Mapping[str, Sequence[Entry]], profile: Profile,
-                      n_boot: int = 300) -> str:  # fmt: skip
+                      n_boot: int = 300, full_model: Any = None) -> str:  # fmt: skip
     """The CLI's verdict table (jerboa_lab.analysis.returnmaps) for the groups, as markdown:
-    measured eigenvalues and interval, the template's prediction and whether it agrees. The
-    full model (the simulator's own return map) is the CLI's (``strides --full-model``)."""
+    measured eigenvalues and interval, the template's prediction, the full model's (when
+    ``full_model(table, profile) -> {body: {map: FullModelMap}}`` is given: the simulator's own
+    return map, ``cli.simbridge.full_model_for_table``) and whether each agrees."""
     import pandas as pd
 
     from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
 
     tabs = []
+    full: dict[str, Any] = {}
     for label, entries in groups.items():
+        mine = []
         for e in entries:
             if e.table is not None and len(e.table):
                 t = e.table.copy()
                 t["file"], t["group"] = e.label, label
-                tabs.append(t)
+                mine.append(t)
+        tabs += mine
+        if full_model is not None and mine:
+            per_body = full_model(pd.concat(mine, ignore_index=True), profile)
+            if len(per_body) == 1:  # a group of one body: its full model (else not one map)
+                full[label] = next(iter(per_body.values()))
     if not tabs:
         return ""
     maps = template_return_maps(pd.concat(tabs, ignore_index=True), group_by="group",
-                                profile=profile, n_boot=n_boot)  # fmt: skip
+                                profile=profile, n_boot=n_boot,
+                                full_model=full or None)  # fmt: skip
     return "```\n" + format_verdicts(maps) + "\n```"
 
 
@@ -396,8 +405,11 @@ class CompareView:
         *,
         paths: Sequence[str | Path] = (),
         simulate: Any = None,
+        full_model: Any = None,
     ) -> None:
         self.app = app
+        self._full_model = full_model  # (table, profile) -> {body: maps}, from the CLI; None: none
+        self._full_cache: dict[tuple, Any] = {}
         self.profile = profile
         self.entries: list[Entry] = []
         self.job: SimJob | None = None
@@ -408,6 +420,14 @@ class CompareView:
         with self.panel.add_tab("Compare"):
             self.group_by = gui.add_dropdown("Group by", GROUP_BY, initial_value="body")
             self.group_by.on_update(lambda e: self._guarded(e, self.refresh))
+            self.full_box = gui.add_checkbox(
+                "Full-model column",
+                False,
+                disabled=full_model is None,
+                hint="the simulator's own return map in the verdict table (kick experiments: a "
+                "few seconds per body, then cached), as `strides --full-model`",
+            )
+            self.full_box.on_update(lambda e: self._guarded(e, self.refresh))
             self.upload = gui.add_upload_button("Add recording (.mcap)")
             self.upload.on_upload(self._on_upload)
             self.clear = gui.add_button("Clear")
@@ -533,11 +553,27 @@ class CompareView:
 
         self.figure.image = render(composition_figure, comps)
         self.summary_md.content = (
-            summary_markdown(groups) + "\n\n" + verdicts_markdown(groups, self.profile)
+            summary_markdown(groups)
+            + "\n\n"
+            + verdicts_markdown(
+                groups,
+                self.profile,
+                full_model=self._cached_full_model if self.full_box.value else None,
+            )
         )
         self.status_md.content = f"{len(entries)} runs in {len(groups)} groups: " + ", ".join(
             groups
         )
+
+    def _cached_full_model(self, table: Any, profile: Profile) -> Any:
+        """The full model of a group, once per (body, gains in force): it runs the simulator."""
+        gains = sorted((c, round(float(np.nanmedian(table[c])), 6)) for c in table.columns
+                       if c.startswith("gain_") and np.isfinite(table[c].to_numpy(float)).any())  # fmt: skip
+        key = (tuple(sorted(map(str, table["body"].unique()))) if "body" in table else (), *gains)
+        if key not in self._full_cache:
+            self.status_md.content = "running the full model (kick experiments on the sim)…"
+            self._full_cache[key] = self._full_model(table, profile)
+        return self._full_cache[key]
 
     # ------------------------------------------------------------------ simulate
     def _request(self) -> SimRequest:

@@ -17,7 +17,7 @@ from jerboa_lab.errors import ConfigError
 
 def load_recording_telemetry(path: str | Path, profile: Any = None) -> tuple[Any, Any]:
     """(Telemetry, Recording) of a Jerboa Lab MCAP recording (or any MCAP the ingest reads)."""
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.convert import frames_to_telemetry
 
     p = Path(path)

@@ -40,6 +40,8 @@ class DashboardSession:
     no Simulate tab. The web UI never imports ``sim2d``: the CLI passes the simulator in."""
     predictor: Any = None
     """(Profile, state, gains, Body) -> SimRun for the overlay's ghost; None: no overlay."""
+    full_model: Any = None
+    """(stride table, Profile) -> {body: maps} for Compare's full-model verdict column."""
     label: str = "Jerboa Lab"
     closers: list[Callable[[], None]] = field(default_factory=list)
 
@@ -85,7 +87,9 @@ class DashboardSession:
             from jerboa_lab.webui.compare import CompareView
 
             self.compare = CompareView(
-                self.app, self.profile, paths=self.compare_paths, simulate=self.simulator
+                self.app, self.profile, paths=self.compare_paths,
+                simulate=self.simulator,
+                full_model=self.full_model,
             )
             self.closers.append(self.compare.stop)
             self.dashboard.start()

@@ -289,7 +289,7 @@ def test_scene_draws_the_leg_at_its_length_and_the_static_parts_once_a_second(co
 
 def test_recording_reads_back_unchanged_and_skips_the_view_channels(converted):
     from jerboa_lab.ingest import load
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     log_path, out, _, tel, _, _ = converted
     again = load(out)

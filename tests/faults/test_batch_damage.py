@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from jerboa_lab.ingest.mcap_recover import scan_mcap
-from jerboa_lab.ingest.mcapfmt import FRAMES_TOPIC, read_recording
+from jerboa_lab.ingest.mcap import scan_mcap
+from jerboa_lab.ingest.mcap import FRAMES_TOPIC, read_recording
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:

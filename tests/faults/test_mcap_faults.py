@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from jerboa_lab.errors import InputFormatError, JerboaError, TruncatedFileError
-from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_mcap, read_recording
+from jerboa_lab.ingest.mcap import RecordingWriter, read_mcap, read_recording
 from jerboa_lab.model.frames import FrameBatch
 
 T0 = 1_765_000_000.0
@@ -560,7 +560,7 @@ WRITER = textwrap.dedent(
     import numpy as np
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.model.frames import FrameBatch
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
 
     w = RecordingWriter(sys.argv[1], load_profile(), chunk_s=0.05)
     i = 0

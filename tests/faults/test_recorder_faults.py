@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_recording
+from jerboa_lab.ingest.mcap import RecordingWriter, read_recording
 from jerboa_lab.ingest.recorder import Recorder
 from jerboa_lab.model.frames import FrameBatch
 

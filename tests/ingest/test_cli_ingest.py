@@ -136,7 +136,7 @@ def test_convert_round_trips_frames_through_mcap(capsys, testdata, tmp_path):
 
 
 def test_info_on_a_truncated_recording(capsys, profile, tmp_path):
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_recording
+    from jerboa_lab.ingest.mcap import RecordingWriter, read_recording
 
     fb = robot_frames(profile, 4.0)
     path = tmp_path / "full.mcap"
@@ -183,7 +183,7 @@ def test_convert_telemetry_tables(capsys, profile, tmp_path):
 
 def test_record_from_a_virtual_bus(capsys, profile, tmp_path):
 
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     ch = f"rec-{uuid.uuid4().hex[:8]}"
     fb = robot_frames(profile, 1.0)
@@ -317,7 +317,7 @@ def test_kill_9_of_the_recorder_keeps_every_complete_chunk(profile, tmp_path):
     import subprocess
     import sys
 
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     server = StreamingSocketcand(profile)
     server.start()
@@ -384,7 +384,7 @@ def test_load_carries_recorded_events_and_trials_label_strides(tmp_path):
 
     import jerboa_lab
     from jerboa_lab.analysis.strides import session_markers
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
     from jerboa_lab.model.frames import FrameBatch
     from jerboa_lab.model.profile import load_profile
 

@@ -151,7 +151,7 @@ def test_live_loss_test_sent_received_recorded_decoded(profile, tmp_path):
     import can
 
     from jerboa_lab.ingest import load
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     ch = channel()
     msgs = tick_frames(profile, 2000, t0=time.time())  # 20 000 frames
@@ -215,7 +215,7 @@ def test_send_encodes_and_only_lab_messages_go_out(profile):
 def test_listeners_get_control_frames_and_state_changes(profile, tmp_path):
     import can
 
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     codec = profile.codec
     ch = channel()

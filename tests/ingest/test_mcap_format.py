@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from jerboa_lab.ingest.mcapfmt import (
+from jerboa_lab.ingest.mcap import (
     DECODED_PREFIX,
     EVENTS_TOPIC,
     FRAMES_TOPIC,
@@ -228,20 +228,20 @@ def test_flags_survive(tmp_path, profile):
 
 
 def test_reader_skips_decoded_chunks_and_shows_progress(tmp_path, profile, monkeypatch, capsys):
-    from jerboa_lab.ingest import mcap_recover
+    from jerboa_lab.ingest.mcap import scan as mcap_scan
 
     fb, _ = boom_frames(profile, 3.0)
     path = tmp_path / "r.mcap"
     with RecordingWriter(path, profile, decoded=True) as w:
         w.write_frames(fb)
     calls = []
-    real = mcap_recover.McapScan._decompress
+    real = mcap_scan.McapScan._decompress
 
     def counting(self, c, validate):
         calls.append(c.offset)
         return real(self, c, validate)
 
-    monkeypatch.setattr(mcap_recover.McapScan, "_decompress", counting)
+    monkeypatch.setattr(mcap_scan.McapScan, "_decompress", counting)
     rec = read_recording(path, progress=True)
     assert same_frames(rec.frames, fb)
     n_chunks = len(scan_chunks(path))
@@ -250,7 +250,7 @@ def test_reader_skips_decoded_chunks_and_shows_progress(tmp_path, profile, monke
 
 
 def scan_chunks(path):
-    from jerboa_lab.ingest.mcap_recover import scan_mcap
+    from jerboa_lab.ingest.mcap import scan_mcap
 
     s = scan_mcap(path)
     s.close()

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from jerboa_lab.errors import InputFormatError, JerboaError, TruncatedFileError
-from jerboa_lab.ingest.mcap_recover import scan_mcap
-from jerboa_lab.ingest.mcapfmt import FRAMES_TOPIC, RecordingWriter, read_mcap, read_recording
+from jerboa_lab.ingest.mcap import scan_mcap
+from jerboa_lab.ingest.mcap import FRAMES_TOPIC, RecordingWriter, read_mcap, read_recording
 from jerboa_lab.model.frames import FrameBatch
 
 T0 = 1_765_000_000.0
@@ -161,7 +161,7 @@ CHILD = textwrap.dedent(
     import numpy as np
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.model.frames import FrameBatch
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
 
     prof = load_profile()
     w = RecordingWriter(sys.argv[1], prof, chunk_s=0.2)
@@ -223,7 +223,7 @@ RECOVER_CHILD = textwrap.dedent(
     import numpy as np
     from jerboa_lab.model.profile import load_profile
     from jerboa_lab.model.frames import FrameBatch
-    from jerboa_lab.ingest.mcapfmt import RecordingWriter
+    from jerboa_lab.ingest.mcap import RecordingWriter
 
     prof = load_profile()
     w = RecordingWriter(sys.argv[1], prof, chunk_s=0.2, metadata={"body": "planar"})
@@ -327,7 +327,7 @@ def test_recover_a_killed_recording_keeps_every_channel_event_and_attachment(tmp
 
 
 def test_recover_skips_only_a_corrupt_chunk_and_names_it(recording, tmp_path):
-    from jerboa_lab.ingest.mcap_recover import recover_mcap
+    from jerboa_lab.ingest.mcap import recover_mcap
 
     path, fb, ends = recording
     data = bytearray(path.read_bytes())
@@ -346,7 +346,7 @@ def test_recover_skips_only_a_corrupt_chunk_and_names_it(recording, tmp_path):
 
 
 def test_recover_refuses_a_file_with_nothing_left(tmp_path):
-    from jerboa_lab.ingest.mcap_recover import MAGIC, recover_mcap
+    from jerboa_lab.ingest.mcap import MAGIC, recover_mcap
 
     p = tmp_path / "cut.mcap"
     p.write_bytes(MAGIC + b"\x01\x05")

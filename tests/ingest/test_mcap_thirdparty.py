@@ -17,13 +17,9 @@ import pytest
 
 from jerboa_lab.errors import ConfigError
 from jerboa_lab.ingest.mapping import load_mapping, parse_field_path
-from jerboa_lab.ingest.mcap_thirdparty import (
-    ROS2_FRAME_MSGDEF,
-    ProtoSchema,
-    Ros2Schema,
-    encode_ros2_frame,
-    read_mcap,
-)
+from jerboa_lab.ingest.mcap import read_mcap
+from jerboa_lab.ingest.mcap.decoders.cdr import ROS2_FRAME_MSGDEF, Ros2Schema, encode_ros2_frame
+from jerboa_lab.ingest.mcap.decoders.protobuf import ProtoSchema
 from jerboa_lab.model.frames import FrameFlags
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -542,8 +538,8 @@ def test_cdr_alignment_xcdr1_xcdr2_and_big_endian():
 
 
 def test_protobuf_template_fast_path_equals_the_generic_decoder(tmp_path):
-    from jerboa_lab.ingest.mcap_recover import scan_mcap
-    from jerboa_lab.ingest.mcap_thirdparty import pb_frames_fast
+    from jerboa_lab.ingest.mcap import scan_mcap
+    from jerboa_lab.ingest.mcap.decoders.protobuf import pb_frames_fast
 
     fds = pb_len(1, TIMESTAMP_FILE) + pb_len(
         1,

@@ -7,7 +7,7 @@ import threading
 
 import numpy as np
 
-from jerboa_lab.ingest.mcapfmt import RecordingWriter, read_recording
+from jerboa_lab.ingest.mcap import RecordingWriter, read_recording
 from jerboa_lab.model.convert import frames_to_telemetry
 from jerboa_lab.model.frames import FrameBatch
 from jerboa_lab.model.profile import MOTORS, motor_message

@@ -35,7 +35,7 @@ def mcap_run(tmp_path_factory):
 
 
 def test_mcap_is_readable_and_frames_match_the_ground_truth(mcap_run, profile):
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     rec = read_recording(mcap_run)
     assert not rec.problems
@@ -118,7 +118,7 @@ def test_asc_and_blf_are_read_by_python_can(tmp_path, suffix):
 
 
 def test_same_seed_and_start_time_give_identical_frames(tmp_path):
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
 
     outs = []
     for name, seed in (("a.mcap", 3), ("b.mcap", 3), ("c.mcap", 4)):

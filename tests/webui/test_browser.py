@@ -42,7 +42,7 @@ def newest_frame(page) -> float:
 
 
 def recorded(path):
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.frames import FrameFlags
 
     rec = read_recording(path)

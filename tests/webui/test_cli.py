@@ -82,7 +82,7 @@ def test_demo_runs_and_exits_after_duration(tmp_path):
     assert f"http://127.0.0.1:{port}" in p.stdout
     assert re.search(r"control token:\s+fixed-token-123", p.stdout)
     assert "does not replace the robot's hardware kill switch" in p.stdout
-    from jerboa_lab.ingest.mcapfmt import read_recording
+    from jerboa_lab.ingest.mcap import read_recording
     from jerboa_lab.model.frames import FrameFlags
     from jerboa_lab.model.profile import load_profile
 

@@ -1,22 +1,4 @@
-"""Our recording format: CAN frames packed into MCAP for lossless, crash-safe, fast recordings.
-
-The layout is specified in ``docs/recording-format.md``. In short:
-
-- ``/jerboa/can/frames``: one message per chunk (at most ``chunk_s`` = 1 s of frames) holding a
-  *frame block*: every frame's receive time (float64 bits, delta-coded), ID, DLC, flags and 8 data
-  bytes as columns. An hour (18M frames) is 3,600 messages, so reading is zstd + ``np.frombuffer``
-  and no Python runs per frame.
-- ``/jerboa/events``: GainSet/GainAck/EStop/trial markers/notes as JSON (jsonschema).
-- ``/jerboa/decoded/<DBC message>``: physical DBC signals as JSON with a jsonschema, decimated to
-  ``decoded_rate_hz`` (50 Hz), in their own chunks, for Foxglove / PlotJuggler; Jerboa Lab never
-  reads them (it decodes the frames).
-- user JSON topics, tables (Arrow IPC), attachments: the profile's DBC and calibration TOML.
-- metadata records ``jerboa.recording``, ``jerboa.profile``, ``jerboa.session``.
-
-Chunks are closed every ``chunk_s`` of frame time and every ``chunk_s`` of wall-clock time and
-flushed to the OS, so ``kill -9`` loses at most the last second. Reading validates CRCs and
-recovers truncated or damaged files through :mod:`jerboa_lab.ingest.mcap_recover`.
-"""
+"""RecordingWriter: our recording format written as MCAP, chunked by time, crash-safe."""
 
 from __future__ import annotations
 
@@ -29,18 +11,33 @@ import time
 import tomllib
 import zlib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
-from jerboa_lab.errors import InputFormatError, TruncatedFileError
-from jerboa_lab.ingest.mcap_recover import (
-    _CHUNK_HEAD,
-    _MSG,
-    _REC,
+from jerboa_lab.ingest.mcap.channels import (
+    DECODED_PREFIX,
+    EVENT_JSONSCHEMA,
+    EVENT_SCHEMA,
+    EVENTS_TOPIC,
+    FORMAT_VERSION,
+    FOXGLOVE_PREFIX,
+    FRAMES_TOPIC,
+    TABLE_ENCODING,
+    TABLE_SCHEMA,
+    TABLES_PREFIX,
+)
+from jerboa_lab.ingest.mcap.decoders.frameblock import (
+    FRAME_BLOCK_DOC,
+    FRAME_BLOCK_ENCODING,
+    FRAME_BLOCK_SCHEMA,
+    encode_frame_block,
+)
+from jerboa_lab.ingest.mcap.records import (
+    CHUNK_HEAD,
     MAGIC,
+    MSG,
     OP_ATTACHMENT,
     OP_ATTACHMENT_INDEX,
     OP_CHANNEL,
@@ -56,59 +53,10 @@ from jerboa_lab.ingest.mcap_recover import (
     OP_SCHEMA,
     OP_STATISTICS,
     OP_SUMMARY_OFFSET,
-    ChunkRef,
-    McapScan,
-    MessageBlock,
-    in_channels,
-    scan_mcap,
+    REC,
 )
 from jerboa_lab.model.frames import FrameBatch
 from jerboa_lab.model.profile import Profile
-
-FORMAT_VERSION = "1"
-FRAMES_TOPIC = "/jerboa/can/frames"
-EVENTS_TOPIC = "/jerboa/events"
-DECODED_PREFIX = "/jerboa/decoded/"
-TABLES_PREFIX = "/jerboa/tables/"
-FOXGLOVE_PREFIX = (
-    "/jerboa/foxglove/"  # view channels (jerboa_lab.exports.foxglove): never read back
-)
-FRAME_BLOCK_SCHEMA = "jerboa.CanFrameBlock"
-FRAME_BLOCK_ENCODING = "jerboa-frame-block-v1"
-EVENT_SCHEMA = "jerboa.Event"
-TABLE_SCHEMA = "jerboa.ArrowTable"
-TABLE_ENCODING = "arrow-ipc-stream"
-
-BLOCK_MAGIC = b"JFB1"
-_BLOCK_HEAD = struct.Struct("<4sIII")  # magic, n, flags, reserved
-BLOCK_T_DELTA = 1  # flag bit: the time column is delta-coded (uint64, wrapping)
-BYTES_PER_FRAME = 8 + 4 + 1 + 1 + 8
-MAX_RATIO = 64  # compression ratio beyond which a chunk's uncompressed size is not trusted up front
-
-FRAME_BLOCK_DOC = b"""jerboa.CanFrameBlock v1 (little-endian), see docs/recording-format.md
-header: char[4] magic 'JFB1'; uint32 n; uint32 flags (bit0: t delta-coded); uint32 reserved
-t:      uint64[n]  IEEE float64 bit patterns of receive time, Unix seconds; if bit0, element 0 is
-                   raw and element i>0 is bits[i]-bits[i-1] modulo 2^64
-id:     uint32[n]  arbitration id
-dlc:    uint8[n]
-flags:  uint8[n]   bit0 extended, bit1 error, bit2 remote, bit3 FD, bit4 sent by this host
-data:   uint8[n][8] payload, zero-padded
-"""
-
-EVENT_JSONSCHEMA = {
-    "title": "jerboa.Event",
-    "description": "Experiment event: GainSet, GainAck, EStop, trial markers, notes",
-    "type": "object",
-    "properties": {
-        "t_unix_s": {"type": "number", "description": "event time, Unix seconds"},
-        "kind": {
-            "type": "string",
-            "description": "GainSet, GainAck, EStop, TrialStart, TrialEnd, Note, ...",
-        },
-        "data": {"type": "object", "description": "kind-specific fields, SI units"},
-    },
-    "required": ["t_unix_s", "kind", "data"],
-}
 
 
 def _tool_version() -> str:
@@ -131,72 +79,7 @@ def _map(d: Mapping[str, str]) -> bytes:
 
 
 def _record(op: int, body: bytes) -> bytes:
-    return _REC.pack(op, len(body)) + body
-
-
-def encode_frame_block(frames: FrameBatch) -> bytes:
-    """One frame block (the payload of a ``/jerboa/can/frames`` message)."""
-    n = len(frames)
-    bits = np.ascontiguousarray(frames.t, dtype=np.float64).view(np.uint64)
-    delta = np.empty(n, "<u8")
-    if n:
-        delta[0] = bits[0]
-        np.subtract(bits[1:], bits[:-1], out=delta[1:])
-    parts = [
-        _BLOCK_HEAD.pack(BLOCK_MAGIC, n, BLOCK_T_DELTA, 0),
-        delta.tobytes(),
-        np.ascontiguousarray(frames.arb_id, "<u4").tobytes(),
-        np.ascontiguousarray(frames.dlc, np.uint8).tobytes(),
-        np.ascontiguousarray(frames.flags, np.uint8).tobytes(),
-        np.ascontiguousarray(frames.data, np.uint8).tobytes(),
-    ]
-    return b"".join(parts)
-
-
-def block_count(buf: Any, offset: int, length: int) -> int:
-    """Frames in the block at ``buf[offset:offset+length]``; raises ValueError if malformed."""
-    if length < _BLOCK_HEAD.size:
-        raise ValueError("frame block shorter than its header")
-    magic, n, _flags, _ = _BLOCK_HEAD.unpack_from(buf, offset)
-    if magic != BLOCK_MAGIC:
-        raise ValueError(f"frame block magic {magic!r}, expected {BLOCK_MAGIC!r}")
-    if length != _BLOCK_HEAD.size + BYTES_PER_FRAME * n:
-        raise ValueError(f"frame block of {length} bytes cannot hold {n} frames")
-    return int(n)
-
-
-def decode_frame_block_into(buf: Any, offset: int, length: int, out: FrameBatch, at: int) -> int:
-    """Decode one frame block into ``out`` rows ``[at, at+n)``; returns n. Vectorised."""
-    n = block_count(buf, offset, length)
-    flags = _BLOCK_HEAD.unpack_from(buf, offset)[2]
-    p = offset + _BLOCK_HEAD.size
-    tb = np.frombuffer(buf, "<u8", n, p)
-    dst_t = out.t[at : at + n].view(np.uint64)
-    if flags & BLOCK_T_DELTA:
-        np.cumsum(tb, out=dst_t)  # wraps modulo 2^64: exact inverse of the writer's differences
-    else:
-        dst_t[:] = tb
-    p += 8 * n
-    out.arb_id[at : at + n] = np.frombuffer(buf, "<u4", n, p)
-    p += 4 * n
-    out.dlc[at : at + n] = np.frombuffer(buf, np.uint8, n, p)
-    p += n
-    out.flags[at : at + n] = np.frombuffer(buf, np.uint8, n, p)
-    p += n
-    out.data[at : at + n] = np.frombuffer(buf, np.uint8, 8 * n, p).reshape(n, 8)
-    return n
-
-
-# ------------------------------------------------------------------------------ events
-
-
-@dataclass
-class Event:
-    """A recorded experiment event (GainSet, GainAck, EStop, trial marker, note)."""
-
-    t: float  # Unix seconds
-    kind: str
-    data: dict[str, Any] = field(default_factory=dict)
+    return REC.pack(op, len(body)) + body
 
 
 class _Chunk:
@@ -210,8 +93,8 @@ class _Chunk:
 
     def add(self, cid: int, seq: int, log_ns: int, data: bytes) -> None:
         off = len(self.buf)
-        self.buf += _REC.pack(OP_MESSAGE, _MSG.size + len(data))
-        self.buf += _MSG.pack(cid, seq & 0xFFFFFFFF, log_ns, log_ns)
+        self.buf += REC.pack(OP_MESSAGE, MSG.size + len(data))
+        self.buf += MSG.pack(cid, seq & 0xFFFFFFFF, log_ns, log_ns)
         self.buf += data
         self.index.setdefault(cid, []).append((log_ns, off))
         self.t0 = log_ns if self.t0 is None else min(self.t0, log_ns)
@@ -646,7 +529,7 @@ class RecordingWriter:
         records = bytes(c.buf)
         comp = self._compress(records) if self.compression else records
         body = (
-            _CHUNK_HEAD.pack(c.t0 or 0, c.t1, len(records), zlib.crc32(records))
+            CHUNK_HEAD.pack(c.t0 or 0, c.t1, len(records), zlib.crc32(records))
             + _s(self.compression)
             + struct.pack("<Q", len(comp))
             + comp
@@ -786,295 +669,5 @@ class RecordingWriter:
         offsets_start = self.bytes_written
         for op, start, length in groups:
             self._write(_record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", op, start, length)))
-        self._write(_REC.pack(OP_FOOTER, 20) + struct.pack("<QQ", summary_start, offsets_start))
+        self._write(REC.pack(OP_FOOTER, 20) + struct.pack("<QQ", summary_start, offsets_start))
         self._write(struct.pack("<I", self._crc) + MAGIC)
-
-
-# ------------------------------------------------------------------------------ reader
-
-
-@dataclass
-class Recording:
-    """Everything a Jerboa Lab recording holds, as read back (possibly from a damaged file)."""
-
-    frames: FrameBatch
-    events: list[Event] = field(default_factory=list)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    attachments: dict[str, bytes] = field(default_factory=dict)
-    json_topics: dict[str, list[tuple[float, dict[str, Any]]]] = field(default_factory=dict)
-    tables: dict[str, Any] = field(default_factory=dict)
-    problems: list[str] = field(default_factory=list)
-    truncated: bool = False
-    bytes_total: int = 0
-    bytes_recovered: int = 0
-    source: str = ""
-    topics: list[str] = field(default_factory=list)  # every channel's topic, in channel-id order
-    message_counts: dict[str, int] = field(default_factory=dict)  # topic -> messages read
-    _profile: Profile | None = None
-
-    @property
-    def session(self) -> dict[str, str]:
-        """The session metadata as declared when recording (body, tail mass, notes, ...)."""
-        return dict(self.metadata.get("jerboa.session", {}))
-
-    def profile(self) -> Profile:
-        """The profile the recording was made with, rebuilt from its DBC + calibration attachments.
-
-        A profile passed to :func:`read_recording` overrides the embedded one.
-        """
-        if self._profile is not None:
-            return self._profile
-        self._profile = embedded_profile(self.metadata, self.attachments, self.source)
-        return self._profile
-
-
-def embedded_profile(
-    metadata: Mapping[str, Mapping[str, str]], attachments: Mapping[str, bytes], source: str = ""
-) -> Profile:
-    """Rebuild a :class:`Profile` from a recording's attachments; checks the recorded hash.
-
-    The files are extracted (once per profile hash) under the temp directory, because a Profile
-    refers to its TOML and DBC by path.
-    """
-    import tempfile
-
-    from jerboa_lab.errors import ProfileError
-    from jerboa_lab.model.profile import load_profile
-
-    pm = metadata.get("jerboa.profile")
-    if not pm:
-        raise InputFormatError(
-            f"{source}: no jerboa.profile metadata record: pass a profile explicitly"
-        )
-    toml_name, dbc_name = pm.get("calibration_attachment", ""), pm.get("dbc_attachment", "")
-    missing = [n for n in (toml_name, dbc_name) if n not in attachments]
-    if missing:
-        raise InputFormatError(
-            f"{source}: profile attachment(s) {missing} missing (damaged file?): pass a profile explicitly"
-        )
-    rel = Path(dbc_name)
-    if rel.is_absolute() or Path(toml_name).name != toml_name or not toml_name:
-        raise InputFormatError(
-            f"{source}: the embedded profile cannot be rebuilt from attachments {toml_name!r} and "
-            f"{dbc_name!r} (absolute DBC path): pass a profile explicitly"
-        )
-    key = pm.get("hash") or f"{zlib.crc32(attachments[toml_name] + attachments[dbc_name]):08x}"
-    root = (
-        Path(tempfile.gettempdir()) / "jerboa-lab-profiles" / "".join(c for c in key if c.isalnum())
-    )
-    # The TOML names its DBC relative to itself ("x.dbc", "dbc/x.dbc", "../dbc/x.dbc"); the
-    # bytes must stay unchanged (they are hashed), so the TOML goes deep enough for "..".
-    ups = sum(1 for part in rel.parts if part == "..")
-    toml_dir = root.joinpath(*(["p"] * ups))
-    dbc_path = (toml_dir / rel).resolve()
-    if not dbc_path.is_relative_to(root.resolve()):
-        raise InputFormatError(f"{source}: unsafe DBC attachment name {dbc_name!r}")
-    for dst, name in ((toml_dir / toml_name, toml_name), (dbc_path, dbc_name)):
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        if not dst.exists() or dst.read_bytes() != attachments[name]:
-            tmp = dst.with_name(dst.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
-            tmp.write_bytes(attachments[name])
-            tmp.replace(dst)
-    toml_path = toml_dir / toml_name
-    prof = load_profile(toml_path)
-    if pm.get("hash") and prof.hash != pm["hash"]:
-        raise ProfileError(
-            toml_path,
-            f"rebuilt profile hash {prof.hash} differs from the recorded {pm['hash']}",
-        )
-    return prof
-
-
-def progress_bar(enabled: bool, total: int, desc: str) -> Any:
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="B", unit_scale=True, desc=desc, leave=False)
-
-
-def is_recording(scan: McapScan) -> bool:
-    """Whether a scanned MCAP is a Jerboa Lab recording (it has the frame-block channel)."""
-    return any(
-        c.message_encoding == FRAME_BLOCK_ENCODING and c.topic == FRAMES_TOPIC
-        for c in scan.channels.values()
-    )
-
-
-def read_recording(
-    path: Any, *, profile: Profile | None = None, progress: bool = False
-) -> Recording:
-    """Read a Jerboa Lab recording: frames (lossless), events, metadata, attachments, topics, tables.
-
-    CRCs are validated; a truncated or damaged file yields every intact chunk, with ``problems``,
-    ``truncated`` and ``bytes_recovered`` saying what was lost. Raises :class:`InputFormatError` if
-    the file is not MCAP or not one of our recordings (use :func:`read_mcap` for any MCAP).
-    """
-    scan = scan_mcap(path)
-    try:
-        return recording_from_scan(scan, profile, progress)
-    finally:
-        scan.close()
-
-
-def recording_from_scan(scan: McapScan, profile: Profile | None, progress: bool) -> Recording:
-    """The Recording of an already scanned file (shared by read_recording and read_mcap)."""
-    if not is_recording(scan):
-        if scan.truncated and not scan.channels:
-            raise TruncatedFileError(
-                f"{scan.source}: truncated MCAP: it ends at byte {scan.bytes_total}, before any "
-                "channel was written; nothing to recover",
-                recovered=0,
-            )
-        raise InputFormatError(
-            f"{scan.source}: not a Jerboa Lab recording (no {FRAMES_TOPIC} channel of encoding "
-            f"{FRAME_BLOCK_ENCODING}); third-party MCAP is read by read_mcap"
-        )
-    decoded_ids = {
-        c.id
-        for c in scan.channels.values()
-        if c.topic.startswith((DECODED_PREFIX, FOXGLOVE_PREFIX))
-    }
-    wanted = set(scan.channels) - decoded_ids
-    frame_ids = {c.id for c in scan.channels.values() if c.message_encoding == FRAME_BLOCK_ENCODING}
-    # Frame count bound from the uncompressed chunk sizes: one allocation, usually no regrowth.
-    # Those sizes are not CRC-protected, so each is trusted only up to a plausible compression
-    # ratio (a damaged one claiming 2^62 bytes must not become an allocation): beyond it, the
-    # arrays grow as the chunks actually decode.
-    cap = sum(
-        min(c.uncompressed_size, MAX_RATIO * c.data_len) // BYTES_PER_FRAME
-        for c in scan.chunks
-        if c.channel_ids is None or c.channel_ids & frame_ids
-    ) + sum(
-        int(b.length[in_channels(b.channel_id, frame_ids)].sum()) // BYTES_PER_FRAME
-        for b in scan.items
-        if isinstance(b, MessageBlock)
-    )
-    out = FrameBatch(
-        np.empty(cap, np.float64),
-        np.empty(cap, np.uint32),
-        np.empty(cap, np.uint8),
-        np.empty((cap, 8), np.uint8),
-        np.empty(cap, np.uint8),
-    )
-    rec = Recording(FrameBatch.empty(), source=scan.source, _profile=profile)
-    counts: dict[int, int] = {}
-    n = 0
-    bar = progress_bar(progress, scan.bytes_total, "reading")
-    try:
-        for blk in scan.blocks(wanted, progress=bar):
-            cids = blk.channel_id
-            for c in cids.tolist():
-                counts[c] = counts.get(c, 0) + 1
-            is_frames = in_channels(cids, frame_ids)
-            if is_frames.all():
-                rows: list[int] = []
-                frame_rows = range(len(blk))
-            else:
-                frame_rows = np.flatnonzero(is_frames).tolist()
-                rows = np.flatnonzero(~is_frames).tolist()
-            offs, lens = blk.offset.tolist(), blk.length.tolist()
-            for i in frame_rows:
-                try:
-                    need = n + block_count(blk.buf, offs[i], lens[i])
-                    if need > len(out):
-                        out = _grown(out, n, max(need, 2 * len(out)))
-                    n += decode_frame_block_into(blk.buf, offs[i], lens[i], out, n)
-                except ValueError as e:
-                    rec.problems.append(f"{blk.where}: frame block skipped: {e}")
-            for i in rows:
-                _other_message(scan, blk, i, rec)
-    finally:
-        if bar is not None:
-            bar.close()
-    rec.frames = out.take(slice(0, n)) if n < len(out) else out
-    rec.problems[:0] = scan.problems
-    if scan.skipped:
-        rec.problems.insert(0, damage_summary(scan, frame_ids, n))
-    rec.truncated = scan.truncated
-    rec.bytes_total = scan.bytes_total
-    rec.bytes_recovered = scan.bytes_recovered
-    for name, d in scan.metadata:
-        rec.metadata.setdefault(name, {}).update(d)
-    rec.attachments = {a.name: a.data for a in scan.attachments}
-    rec.topics = [c.topic for c in sorted(scan.channels.values(), key=lambda c: c.id)]
-    rec.message_counts = {
-        scan.channels[c].topic: k for c, k in counts.items() if c in scan.channels
-    }
-    rec.events.sort(key=lambda e: e.t)
-    for v in rec.json_topics.values():
-        v.sort(key=lambda x: x[0])
-    return rec
-
-
-def damage_summary(scan: McapScan, frame_ids: set[int], frames_read: int) -> str:
-    """One line saying how much of a recording its corrupt chunks cost (first in ``problems``)."""
-    lost_ids = {id(c) for c in scan.skipped}
-
-    def has_frames(c: ChunkRef) -> bool:
-        return c.channel_ids is None or bool(c.channel_ids & frame_ids)
-
-    framed = [c for c in scan.chunks if has_frames(c)]
-    framed_lost = sum(1 for c in framed if id(c) in lost_ids)
-    share = framed_lost / max(len(framed), 1)
-    return (
-        f"{len(scan.skipped)} of {len(scan.chunks)} chunks corrupt and skipped: {framed_lost} of "
-        f"{len(framed)} chunks of CAN frames lost ({100.0 * share:.0f} %), {frames_read} frames "
-        "read"
-    )
-
-
-def _grown(out: FrameBatch, n: int, cap: int) -> FrameBatch:
-    """``out`` with room for ``cap`` frames, its first ``n`` rows kept."""
-    new = FrameBatch(
-        np.empty(cap, np.float64),
-        np.empty(cap, np.uint32),
-        np.empty(cap, np.uint8),
-        np.empty((cap, 8), np.uint8),
-        np.empty(cap, np.uint8),
-    )
-    for a, b in zip(
-        (new.t, new.arb_id, new.dlc, new.data, new.flags),
-        (out.t, out.arb_id, out.dlc, out.data, out.flags),
-        strict=True,
-    ):
-        a[:n] = b[:n]
-    return new
-
-
-def _other_message(scan: McapScan, blk: Any, i: int, rec: Recording) -> None:
-    ch = scan.channels.get(int(blk.channel_id[i]))
-    if ch is None:
-        rec.problems.append(
-            f"{blk.where}: message on unknown channel {int(blk.channel_id[i])}: skipped"
-        )
-        return
-    payload = blk.payload(i)
-    t = int(blk.log_time[i]) / 1e9
-    try:
-        if ch.topic == EVENTS_TOPIC:
-            d = json.loads(bytes(payload))
-            rec.events.append(
-                Event(float(d["t_unix_s"]), str(d["kind"]), dict(d.get("data") or {}))
-            )
-        elif ch.message_encoding == TABLE_ENCODING:
-            import pyarrow as pa
-
-            rec.tables[ch.topic.removeprefix(TABLES_PREFIX)] = (
-                pa.ipc.open_stream(bytes(payload)).read_all().to_pandas()
-            )
-        elif ch.message_encoding == "json":
-            rec.json_topics.setdefault(ch.topic, []).append((t, json.loads(bytes(payload))))
-    except Exception as e:  # malformed JSON / Arrow in a CRC-valid chunk: report, keep the rest
-        rec.problems.append(
-            f"{blk.where}: bad {ch.topic} message at log time {t:.6f}: {type(e).__name__}: {e}"
-        )
-
-
-def read_mcap(
-    path: Any, *, profile: Any = None, mapping: Any = None, progress: bool = False
-) -> Any:
-    """Any MCAP (ours, third-party frames, or decoded signals via ``mapping``): see mcap_thirdparty."""
-    from jerboa_lab.ingest.mcap_thirdparty import read_mcap as _read
-
-    return _read(path, profile=profile, mapping=mapping, progress=progress)

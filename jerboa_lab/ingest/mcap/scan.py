@@ -1,4 +1,4 @@
-"""Robust low-level MCAP reading: a linear record scan with CRC validation and damage recovery.
+"""The scanner: a linear MCAP record scan with CRC validation and damage recovery.
 
 Every MCAP reader in Jerboa Lab (our recordings, third-party frames, mapped signals) sits on
 :func:`scan_mcap`. It never trusts the summary section to find data: it walks the data section
@@ -36,62 +36,39 @@ from typing import IO, Any
 import numpy as np
 
 from jerboa_lab.errors import InputFormatError, TruncatedFileError
+from jerboa_lab.ingest.mcap.records import (
+    CHUNK_HEAD,
+    CI_HEAD,
+    COMPRESSIONS,
+    FOOTER,
+    FOOTER_LEN,
+    MAGIC,
+    MSG,
+    MSG_HEAD,
+    OP_ATTACHMENT,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_CHUNK_INDEX,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    OP_NAMES,
+    OP_SCHEMA,
+    OP_STATISTICS,
+    REC,
+    U16,
+    U32,
+    U64,
+)
 
-MAGIC = b"\x89MCAP0\r\n"
-
-OP_HEADER = 0x01
-OP_FOOTER = 0x02
-OP_SCHEMA = 0x03
-OP_CHANNEL = 0x04
-OP_MESSAGE = 0x05
-OP_CHUNK = 0x06
-OP_MESSAGE_INDEX = 0x07
-OP_CHUNK_INDEX = 0x08
-OP_ATTACHMENT = 0x09
-OP_ATTACHMENT_INDEX = 0x0A
-OP_STATISTICS = 0x0B
-OP_METADATA = 0x0C
-OP_METADATA_INDEX = 0x0D
-OP_SUMMARY_OFFSET = 0x0E
-OP_DATA_END = 0x0F
-
-OP_NAMES = {
-    OP_HEADER: "Header",
-    OP_FOOTER: "Footer",
-    OP_SCHEMA: "Schema",
-    OP_CHANNEL: "Channel",
-    OP_MESSAGE: "Message",
-    OP_CHUNK: "Chunk",
-    OP_MESSAGE_INDEX: "MessageIndex",
-    OP_CHUNK_INDEX: "ChunkIndex",
-    OP_ATTACHMENT: "Attachment",
-    OP_ATTACHMENT_INDEX: "AttachmentIndex",
-    OP_STATISTICS: "Statistics",
-    OP_METADATA: "Metadata",
-    OP_METADATA_INDEX: "MetadataIndex",
-    OP_SUMMARY_OFFSET: "SummaryOffset",
-    OP_DATA_END: "DataEnd",
-}
-
-_REC = struct.Struct("<BQ")  # opcode, body length
-_MSG = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
-_MSG_HEAD = _MSG.size  # 22 bytes before the payload
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed_size, uncompressed_crc
-_FOOTER = struct.Struct("<QQI")
-_CI_HEAD = struct.Struct("<QQQQI")  # chunk index: start, end, chunk offset, length, map length
-_FOOTER_LEN = 9 + _FOOTER.size
-
-COMPRESSIONS = ("", "zstd", "lz4")
+# ------------------------------------------------------------------------------ field readers
 
 
 class _Malformed(Exception):
     """A record body does not parse (internal; becomes a problem string)."""
-
-
-# ------------------------------------------------------------------------------ field readers
 
 
 class _Body:
@@ -113,13 +90,13 @@ class _Body:
         return self.buf[self._take(1)]
 
     def u16(self) -> int:
-        return _U16.unpack_from(self.buf, self._take(2))[0]
+        return U16.unpack_from(self.buf, self._take(2))[0]
 
     def u32(self) -> int:
-        return _U32.unpack_from(self.buf, self._take(4))[0]
+        return U32.unpack_from(self.buf, self._take(4))[0]
 
     def u64(self) -> int:
-        return _U64.unpack_from(self.buf, self._take(8))[0]
+        return U64.unpack_from(self.buf, self._take(8))[0]
 
     def raw(self, n: int) -> bytes:
         p = self._take(n)
@@ -448,7 +425,7 @@ def parse_records(buf: Any, pos: int, end: int, scan: McapScan, where: str) -> M
                 f"{where}: record header cut off at byte {pos}: rest of chunk skipped"
             )
             break
-        op, n = _REC.unpack_from(buf, pos)
+        op, n = REC.unpack_from(buf, pos)
         body, nxt = pos + 9, pos + 9 + n
         if nxt > end:
             scan.problems.append(
@@ -456,7 +433,7 @@ def parse_records(buf: Any, pos: int, end: int, scan: McapScan, where: str) -> M
             )
             break
         if op == OP_MESSAGE:
-            if n < _MSG_HEAD:
+            if n < MSG_HEAD:
                 scan.problems.append(f"{where}: Message record at byte {pos} too short: skipped")
                 pos = nxt
                 continue
@@ -473,13 +450,13 @@ def parse_records(buf: Any, pos: int, end: int, scan: McapScan, where: str) -> M
                     pos += k * (9 + n)
                     continue
                 misses += 1
-            c, s, lo, pu = _MSG.unpack_from(buf, body)
+            c, s, lo, pu = MSG.unpack_from(buf, body)
             ch.append(c)
             sq.append(s)
             lt.append(lo)
             pt.append(pu)
-            off.append(body + _MSG_HEAD)
-            ln.append(n - _MSG_HEAD)
+            off.append(body + MSG_HEAD)
+            ln.append(n - MSG_HEAD)
         elif op in (OP_SCHEMA, OP_CHANNEL):
             try:
                 _read_schema_or_channel(op, _Body(buf, body, nxt), scan)
@@ -520,15 +497,15 @@ def _uniform_run(
         if k < 64:
             return None
         rows = rows[:k]
-    head = rows[:, 9 : 9 + _MSG_HEAD].copy()
-    offs = pos + 9 + _MSG_HEAD + stride * np.arange(k, dtype=np.int64)
+    head = rows[:, 9 : 9 + MSG_HEAD].copy()
+    offs = pos + 9 + MSG_HEAD + stride * np.arange(k, dtype=np.int64)
     return k, (
         head[:, 0:2].view("<u2")[:, 0].astype(np.uint16),
         head[:, 2:6].view("<u4")[:, 0].astype(np.uint32),
         head[:, 6:14].view("<u8")[:, 0].astype(np.uint64),
         head[:, 14:22].view("<u8")[:, 0].astype(np.uint64),
         offs,
-        np.full(k, n - _MSG_HEAD, np.int64),
+        np.full(k, n - MSG_HEAD, np.int64),
     )
 
 
@@ -583,6 +560,15 @@ def _open(source: str | os.PathLike[str] | bytes | IO[bytes]) -> tuple[Any, str,
     return mm, str(path), mm.close
 
 
+def progress_bar(enabled: bool, total: int, desc: str) -> Any:
+    """A tqdm bar advanced by bytes scanned, or None when progress is off."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="B", unit_scale=True, desc=desc, leave=False)
+
+
 def scan_mcap(
     source: str | os.PathLike[str] | bytes | IO[bytes], *, validate_crcs: bool = True
 ) -> McapScan:
@@ -617,13 +603,13 @@ def scan_mcap(
         if pos + 9 > limit:
             _truncate(scan, pos, f"record header cut off at byte {pos}")
             break
-        op, n = _REC.unpack_from(buf, pos)
+        op, n = REC.unpack_from(buf, pos)
         nxt = pos + 9 + n
         flipped: ChunkRef | None = None
         if op == OP_MESSAGE_INDEX and last_chunk is not None and nxt <= limit:
-            m = _U32.unpack_from(buf, pos + 11)[0] if n >= 6 else -1
+            m = U32.unpack_from(buf, pos + 11)[0] if n >= 6 else -1
             if 0 <= m <= n - 6 and not m % 16:  # (records may carry padding: spec)
-                cid = _U16.unpack_from(buf, pos + 9)[0]  # the hot record of the scan: no _Body
+                cid = U16.unpack_from(buf, pos + 9)[0]  # the hot record of the scan: no _Body
                 mx_ids.add(cid if cid in scan.channels else -1)  # -1: the index is not trusted
                 prev, pos = pos, nxt
                 scan.bytes_recovered = pos
@@ -682,7 +668,7 @@ def scan_mcap(
         body = _Body(buf, pos + 9, nxt)
         try:
             if op == OP_MESSAGE:
-                if n < _MSG_HEAD:
+                if n < MSG_HEAD:
                     raise _Malformed("shorter than its fixed fields")
                 pending.append(pos)
             elif op == OP_CHUNK:
@@ -715,7 +701,7 @@ def scan_mcap(
                 scan.bytes_recovered = nxt
                 break
             elif op == OP_FOOTER:
-                if n != _FOOTER.size or nxt + len(MAGIC) != total:
+                if n != FOOTER.size or nxt + len(MAGIC) != total:
                     raise _Malformed("a Footer inside the data section (a damaged opcode?)")
                 scan.bytes_recovered = nxt
                 break
@@ -769,19 +755,19 @@ def _truncate(scan: McapScan, pos: int, why: str) -> None:
 def _loose_block(buf: Any, offsets: list[int]) -> MessageBlock:
     ch, sq, lt, pt, off, ln = [], [], [], [], [], []
     for p in offsets:
-        n = _U64.unpack_from(buf, p + 1)[0]
-        c, s, lo, pu = _MSG.unpack_from(buf, p + 9)
+        n = U64.unpack_from(buf, p + 1)[0]
+        c, s, lo, pu = MSG.unpack_from(buf, p + 9)
         ch.append(c)
         sq.append(s)
         lt.append(lo)
         pt.append(pu)
-        off.append(p + 9 + _MSG_HEAD)
-        ln.append(n - _MSG_HEAD)
+        off.append(p + 9 + MSG_HEAD)
+        ln.append(n - MSG_HEAD)
     return MessageBlock(buf, *_lists_to_cols(ch, sq, lt, pt, off, ln), where="data section")
 
 
 def _read_chunk(b: _Body, pos: int, end: int, index_channels: set[int] | None) -> ChunkRef:
-    start, stop, usize, crc = _CHUNK_HEAD.unpack_from(b.buf, b._take(_CHUNK_HEAD.size))
+    start, stop, usize, crc = CHUNK_HEAD.unpack_from(b.buf, b._take(CHUNK_HEAD.size))
     comp = b.string()
     rlen = b.u64()
     data_start = b._take(rlen)
@@ -847,7 +833,7 @@ def _resync(buf: Any, pos: int, limit: int, known_chunks: list[int]) -> int | No
         p = find(b"\x06", p, limit)
         if p < 0 or p + 9 + 32 > limit:
             return None
-        n = _U64.unpack_from(buf, p + 1)[0]
+        n = U64.unpack_from(buf, p + 1)[0]
         if p + 9 + n <= limit and n >= 40:
             try:
                 b = _Body(buf, p + 9, p + 9 + n)
@@ -862,12 +848,12 @@ def _resync(buf: Any, pos: int, limit: int, known_chunks: list[int]) -> int | No
 def _read_summary(buf: Any, scan: McapScan, validate_crcs: bool) -> dict[int, set[int]]:
     """Footer and summary, when intact: statistics and each chunk's channel ids by chunk offset."""
     total = len(buf)
-    fpos = total - len(MAGIC) - _FOOTER_LEN
+    fpos = total - len(MAGIC) - FOOTER_LEN
     if fpos < 8 or bytes(buf[total - 8 :]) != MAGIC or buf[fpos] != OP_FOOTER:
         return {}
-    if _U64.unpack_from(buf, fpos + 1)[0] != _FOOTER.size:
+    if U64.unpack_from(buf, fpos + 1)[0] != FOOTER.size:
         return {}
-    summary_start, _offsets_start, crc = _FOOTER.unpack_from(buf, fpos + 9)
+    summary_start, _offsets_start, crc = FOOTER.unpack_from(buf, fpos + 9)
     scan.has_footer = True
     if summary_start == 0:
         return {}
@@ -888,7 +874,7 @@ def _read_summary(buf: Any, scan: McapScan, validate_crcs: bool) -> dict[int, se
     pos = summary_start
     try:
         while pos < fpos:
-            op, n = _REC.unpack_from(buf, pos)
+            op, n = REC.unpack_from(buf, pos)
             nxt = pos + 9 + n
             if nxt > fpos:
                 raise _Malformed("record overruns the footer")
@@ -896,8 +882,8 @@ def _read_summary(buf: Any, scan: McapScan, validate_crcs: bool) -> dict[int, se
             if op in (OP_SCHEMA, OP_CHANNEL):
                 _read_schema_or_channel(op, b, scan, trust=validated)
             elif op == OP_CHUNK_INDEX:
-                _t0, _t1, start, _ln, mlen = _CI_HEAD.unpack_from(buf, pos + 9)
-                m0 = pos + 9 + _CI_HEAD.size
+                _t0, _t1, start, _ln, mlen = CI_HEAD.unpack_from(buf, pos + 9)
+                m0 = pos + 9 + CI_HEAD.size
                 if m0 + mlen > nxt or mlen % 10:
                     raise _Malformed("chunk index map overruns its record")
                 out[start] = {k for k, _ in struct.iter_unpack("<HQ", buf[m0 : m0 + mlen])}
@@ -919,142 +905,3 @@ def _read_summary(buf: Any, scan: McapScan, validate_crcs: bool) -> dict[int, se
             f"malformed summary record at byte {pos}: {e}: rest of summary ignored"
         )
     return out
-
-
-# ------------------------------------------------------------------------------ recovery
-
-
-@dataclass
-class RecoveryReport:
-    """What :func:`recover_mcap` kept of a damaged or killed MCAP, and what the scan found wrong."""
-
-    source: str
-    output: str
-    messages: dict[str, int] = field(default_factory=dict)  # topic -> messages written
-    channels: list[str] = field(default_factory=list)  # every channel's topic, in id order
-    attachments: list[str] = field(default_factory=list)
-    metadata: list[str] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)
-    truncated: bool = False
-    bytes_total: int = 0
-    bytes_recovered: int = 0
-
-    @property
-    def total_messages(self) -> int:
-        return sum(self.messages.values())
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "source": self.source,
-            "output": self.output,
-            "messages": dict(self.messages),
-            "channels": list(self.channels),
-            "attachments": list(self.attachments),
-            "metadata": list(self.metadata),
-            "problems": list(self.problems),
-            "truncated": self.truncated,
-            "bytes_total": self.bytes_total,
-            "bytes_recovered": self.bytes_recovered,
-        }
-
-
-def recover_mcap(
-    source: str | os.PathLike[str],
-    output: str | os.PathLike[str] | IO[bytes],
-    *,
-    progress: Any = None,
-) -> RecoveryReport:
-    """Rewrite everything intact in a damaged or killed MCAP as a complete, indexed MCAP file.
-
-    Every schema and channel (also those without a surviving message), every intact message in
-    file order (not re-sorted: the order the recorder wrote), every attachment whose CRC holds
-    and every metadata record are written with the official ``mcap`` writer (chunked, zstd,
-    CRCs, summary and indexes), so any MCAP tool reads the result. What the scan could not keep
-    (a corrupt chunk, a cut tail) is listed in ``problems``, exactly as :func:`scan_mcap` reports
-    it. Works on any MCAP, ours or third-party. ``progress``: tqdm-like, advanced by bytes.
-
-    Raises :class:`TruncatedFileError` when the file holds no channel at all (nothing to keep).
-    """
-    if not hasattr(output, "write"):
-        with Path(output).open("wb") as f:  # type: ignore[arg-type]
-            return recover_mcap(source, f, progress=progress)
-    from mcap.writer import CompressionType, Writer
-
-    scan = scan_mcap(source)
-    try:
-        if not scan.channels and not scan.items:
-            raise TruncatedFileError(
-                f"{scan.source}: no channel or message survives ({scan.bytes_total} bytes): "
-                "nothing to recover",
-                recovered=0,
-            )
-        report = RecoveryReport(
-            source=scan.source,
-            output=str(getattr(output, "name", output)),
-            truncated=scan.truncated,
-            bytes_total=scan.bytes_total,
-            bytes_recovered=scan.bytes_recovered,
-        )
-        w = Writer(output, compression=CompressionType.ZSTD)  # type: ignore[arg-type]
-        w.start(profile=scan.profile, library=scan.library or "jerboa-lab recover")
-        schema_ids: dict[int, int] = {}
-        channel_ids: dict[int, int] = {}
-
-        def channel(cid: int) -> int | None:
-            new = channel_ids.get(cid)
-            if new is not None:
-                return new
-            ch = scan.channels.get(cid)
-            if ch is None:
-                return None
-            sid = 0
-            if ch.schema_id:
-                sid = schema_ids.get(ch.schema_id, 0)
-                sch = scan.schemas.get(ch.schema_id)
-                if not sid and sch is not None:
-                    sid = schema_ids[ch.schema_id] = w.register_schema(
-                        sch.name, sch.encoding, sch.data
-                    )
-            new = channel_ids[cid] = w.register_channel(
-                ch.topic, ch.message_encoding, sid, dict(ch.metadata)
-            )
-            return new
-
-        for cid in sorted(scan.channels):
-            channel(cid)
-        for name, d in scan.metadata:
-            w.add_metadata(name, dict(d))
-            report.metadata.append(name)
-        for a in scan.attachments:
-            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-            report.attachments.append(a.name)
-        counts: dict[int, int] = {}
-        unknown = 0
-        for blk in scan.blocks(progress=progress):
-            cids = blk.channel_id.tolist()
-            logs, pubs, seqs = (
-                blk.log_time.tolist(),
-                blk.publish_time.tolist(),
-                blk.sequence.tolist(),
-            )
-            offs, lens = blk.offset.tolist(), blk.length.tolist()
-            for i, cid in enumerate(cids):
-                new = channel(cid)  # may be defined inside a chunk: registered when first met
-                if new is None:
-                    unknown += 1
-                    continue
-                w.add_message(
-                    new, logs[i], bytes(blk.buf[offs[i] : offs[i] + lens[i]]), pubs[i], seqs[i]
-                )
-                counts[cid] = counts.get(cid, 0) + 1
-        for cid in sorted(scan.channels):  # channels defined inside chunks are known by now
-            channel(cid)
-        w.finish()
-        report.channels = [scan.channels[c].topic for c in sorted(scan.channels)]
-        report.messages = {scan.channels[c].topic: counts.get(c, 0) for c in sorted(scan.channels)}
-        report.problems = list(scan.problems)
-        if unknown:
-            report.problems.append(f"{unknown} message(s) on channels never defined: not kept")
-        return report
-    finally:
-        scan.close()
