@@ -13,8 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from jerboa_lab.ingest.mcap import scan_mcap
-from jerboa_lab.ingest.mcap import FRAMES_TOPIC, read_recording
+from jerboa_lab.ingest.mcap import FRAMES_TOPIC, read_recording, scan_mcap
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jerboa_lab.ingest.mcap import scan_mcap
-from jerboa_lab.ingest.mcap import read_mcap
+from jerboa_lab.ingest.mcap import read_mcap, scan_mcap
 from tests.conftest import TESTDATA
 
 SUITE = TESTDATA / "mcap_conformance"

@@ -14,8 +14,13 @@ import numpy as np
 import pytest
 
 from jerboa_lab.errors import InputFormatError, JerboaError, TruncatedFileError
-from jerboa_lab.ingest.mcap import scan_mcap
-from jerboa_lab.ingest.mcap import FRAMES_TOPIC, RecordingWriter, read_mcap, read_recording
+from jerboa_lab.ingest.mcap import (
+    FRAMES_TOPIC,
+    RecordingWriter,
+    read_mcap,
+    read_recording,
+    scan_mcap,
+)
 from jerboa_lab.model.frames import FrameBatch
 
 T0 = 1_765_000_000.0

@@ -1,6 +1,8 @@
 """Any MCAP into frames or telemetry: our recordings, third-party CAN frames, mapped signals.
 
-Recognised CAN frame channels (one message per frame):
+Each channel's decoder is looked up by message encoding in :mod:`jerboa_lab.ingest.mcap.decoders`
+(``FRAME_DECODERS``; ``MESSAGE_DECODERS`` with a mapping). Recognised CAN frame channels (one
+message per frame):
 
 - **ROS 2 ``can_msgs/msg/Frame``** (message encoding ``cdr``, as ros2_socketcan and rosbag2 write
   it): ``std_msgs/Header header; uint32 id; bool is_rtr; bool is_extended; bool is_error;

@@ -1,4 +1,22 @@
-"""RecordingWriter: our recording format written as MCAP, chunked by time, crash-safe."""
+"""RecordingWriter: our recording format written as MCAP, chunked by time, crash-safe.
+
+The layout is specified in ``docs/recording-format.md``. In short:
+
+- ``/jerboa/can/frames``: one message per chunk (at most ``chunk_s`` = 1 s of frames) holding a
+  *frame block*: every frame's receive time (float64 bits, delta-coded), ID, DLC, flags and 8 data
+  bytes as columns. An hour (18M frames) is 3,600 messages, so reading is zstd + ``np.frombuffer``
+  and no Python runs per frame.
+- ``/jerboa/events``: GainSet/GainAck/EStop/trial markers/notes as JSON (jsonschema).
+- ``/jerboa/decoded/<DBC message>``: physical DBC signals as JSON with a jsonschema, decimated to
+  ``decoded_rate_hz`` (50 Hz), in their own chunks, for Foxglove / PlotJuggler; Jerboa Lab never
+  reads them (it decodes the frames).
+- user JSON topics, tables (Arrow IPC), attachments: the profile's DBC and calibration TOML.
+- metadata records ``jerboa.recording``, ``jerboa.profile``, ``jerboa.session``.
+
+Chunks are closed every ``chunk_s`` of frame time and every ``chunk_s`` of wall-clock time and
+flushed to the OS, so ``kill -9`` loses at most the last second. Reading validates CRCs and
+recovers truncated or damaged files (:mod:`jerboa_lab.ingest.mcap.scan`, :mod:`.recover`).
+"""
 
 from __future__ import annotations
 

@@ -109,10 +109,7 @@ class FrameBlockDecoder:
         for i, c in enumerate(counts):
             if c < 0:
                 continue
-            try:
-                n += decode_frame_block_into(blk.buf, offs[i], lens[i], out, n)
-            except ValueError as e:
-                problems.append(f"{blk.where}: frame block skipped: {e}")
+            n += decode_frame_block_into(blk.buf, offs[i], lens[i], out, n)  # sizes checked
         return out.take(slice(0, n)) if n < cap else out
 
 
