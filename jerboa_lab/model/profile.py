@@ -17,7 +17,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cache, cached_property
 from pathlib import Path
 from typing import Any
 
@@ -547,6 +547,30 @@ class _Reader:
                 fix = f"did you mean [{close[0]}]?" if close else "remove it"
             raise ProfileError(self.path, "unknown key", key, fix=fix)
 
+    def refuse_misspelling_of(self, key: str) -> None:
+        """A required ``key`` is missing: if the file has it misspelt (``radius`` for
+        ``radius_m``, ``[legs]`` for ``[leg]``), the typo is the error to report, with the fix."""
+        section, _, leaf = key.rpartition(".")
+        node = self.get(section) if section else self.doc
+        real = _reference_keys()  # a key the built-in profile has is real, not a typo
+        if isinstance(node, dict):
+            unread = [k for k in node if f"{section}.{k}" not in self.seen
+                      and f"{section}.{k}" not in real and not isinstance(node[k], dict)]  # fmt: skip
+            close = difflib.get_close_matches(leaf, unread, n=1)
+            if close:
+                raise ProfileError(
+                    self.path, "unknown key", f"{section}.{close[0]}", fix=f"did you mean {leaf}?"
+                )
+        elif node is None and section and "." not in section:
+            tables = [k for k, v in self.doc.items()
+                      if isinstance(v, dict) and k != section and not any(
+                          r.startswith(k + ".") for r in real)]  # fmt: skip
+            close = difflib.get_close_matches(section, tables, n=1)
+            if close:
+                raise ProfileError(
+                    self.path, "unknown key", f"{close[0]}.{leaf}", fix=f"did you mean [{section}]?"
+                )
+
     def table(self, key: str) -> dict[str, Any]:
         v = self.get(key)
         if v is None:
@@ -585,6 +609,7 @@ class _Reader:
         v = self.get(key)
         if v is None:
             if default is None:
+                self.refuse_misspelling_of(key)
                 section, _, leaf = key.rpartition(".")
                 raise ProfileError(
                     self.path,
@@ -622,6 +647,13 @@ class _Reader:
         ):
             raise ProfileError(self.path, "must be a list of finite numbers", key)
         return [float(x) for x in v]
+
+
+@cache
+def _reference_keys() -> frozenset[str]:
+    """Every dotted key of the built-in profile's TOML: the keys a profile can have."""
+    with open(DATA_DIR / f"{DEFAULT_PROFILE}.toml", "rb") as f:
+        return frozenset(_leaf_keys(tomllib.load(f)))
 
 
 def _leaf_keys(node: Any, prefix: str = "") -> list[str]:

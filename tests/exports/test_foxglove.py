@@ -151,7 +151,10 @@ def test_strides_channel_is_the_stride_table(converted):
     msgs = ch[fx.STRIDES_TOPIC]
     t0 = tel.meta.t0_unix
     for (t_ns, d), (_, row) in zip(msgs, table.iterrows(), strict=True):
-        assert t_ns == round((t0 + row["t_next_td"]) * 1e9)  # sent when the stride is complete
+        # sent when the stride is complete; the last one, cut by the end of the log (no next
+        # touchdown), at its liftoff
+        t_sent = next(row[k] for k in ("t_next_td", "t_lo", "t_td") if np.isfinite(row[k]))
+        assert t_ns == round((t0 + t_sent) * 1e9)
         assert d["stride"] == row["stride"]
         assert d["valid"] == bool(row["valid"]) and d["reason"] == row["reason"]
         for k in (

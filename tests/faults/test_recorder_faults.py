@@ -30,6 +30,10 @@ from jerboa_lab.model.frames import FrameBatch
 T0 = 1_765_000_000.0
 
 
+DISK_KIB = 256
+"""The full disk's size: room for the recording's header and attachments (about 26 KB) and a few
+frame chunks, filled by the demo within a few seconds."""
+
 def counted(n: int, start: int = 0, t0: float = T0, dt: float = 1e-4) -> FrameBatch:
     """Frames whose first 4 data bytes count up, the rest random (so they barely compress)."""
     rng = np.random.default_rng(start)
@@ -50,11 +54,11 @@ def counters(fb: FrameBatch) -> np.ndarray:
 
 @pytest.fixture
 def full_fs(tmp_path: Path) -> Iterator[Path | None]:
-    """A 64 KiB tmpfs (a disk that fills within seconds), or None where mounting is not allowed."""
+    """A DISK_KIB tmpfs (a disk that fills within seconds), or None where mounting is not allowed."""
     mnt = tmp_path / "small"
     mnt.mkdir()
     r = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True
+        ["mount", "-t", "tmpfs", "-o", f"size={DISK_KIB}k", "tmpfs", str(mnt)], capture_output=True
     )
     if r.returncode != 0:
         yield None
@@ -143,12 +147,12 @@ def test_flush_if_due_closes_a_silent_chunk_by_wall_clock(tmp_path, profile):
 def test_a_full_disk_stops_the_recorder_loudly_and_the_file_stays_readable(
     full_fs, tmp_path, profile, monkeypatch
 ):
-    if full_fs is None:  # no tmpfs: the same ENOSPC from a write hook after 64 KiB
+    if full_fs is None:  # no tmpfs: the same ENOSPC from a write hook after DISK_KIB
         full_fs = tmp_path
         real = RecordingWriter._write
 
         def limited(self, data: bytes) -> None:
-            if self.bytes_written + len(data) > 64 * 1024:
+            if self.bytes_written + len(data) > DISK_KIB * 1024:
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
             real(self, data)
 
@@ -163,7 +167,7 @@ def test_a_full_disk_stops_the_recorder_loudly_and_the_file_stays_readable(
         sent += 500
         time.sleep(0.02)
     assert rec.error == f"recording stopped: No space left on device writing {path}"
-    assert sent * 22 < 10 * 64 * 1024  # it stopped when the disk filled, not long after
+    assert sent * 22 < 10 * DISK_KIB * 1024  # it stopped when the disk filled, not long after
     rec.submit(counted(10, sent))
     assert rec.lost_after_error == 10  # nothing queues up behind a dead recorder
     rec.close()
@@ -182,7 +186,7 @@ def test_demo_on_a_full_disk_says_so_and_exits_non_zero(full_fs, tmp_path):
 
     where = full_fs if full_fs is not None else tmp_path
     path = where / "demo.mcap"
-    preexec = None if full_fs is not None else _fsize_limit(64 * 1024)
+    preexec = None if full_fs is not None else _fsize_limit(DISK_KIB * 1024)
     cmd = [sys.executable, "-m", "jerboa_lab", "demo", "--record", str(path), "--duration", "8"]
     cmd += ["--port", str(free_port())]
     r = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=preexec, timeout=240)
