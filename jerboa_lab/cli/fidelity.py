@@ -26,10 +26,9 @@ lies within the test's tolerance of the measurement (radius 5 %, kappa* 0.02) or
 eigenvalue, when its spectral radius lies in the measured interval; a miss names the assumption.
 
 examples:
-  jerboa-lab fidelity                                   # markdown table on stdout
   jerboa-lab fidelity --bodies vertical --duration 20   # one body, shorter runs
   jerboa-lab fidelity --jobs 2 -o fidelity.md           # the table of docs/fidelity.md
-  jerboa-lab fidelity --point k_t=10,k_p=0.3 --point k=20,k_g=15 -o fidelity.csv
+  jerboa-lab fidelity --bodies point-mass --point k_t=10,k_p=0.3 -o fidelity.csv
 """
 
 BODIES = ("vertical", "point-mass", "planar")

@@ -119,7 +119,7 @@ def test_shape_grows_in_stance_and_decays_in_flight(body: str) -> None:
 def test_gain_and_speed_changes() -> None:
     """Strides straddling a gain change are flagged like the simulator's; the transient strides
     after the change keep their accuracy and carry the new gains."""
-    sched = ((3.0, "k_t", 10.0), (6.0, "xdot_star", 0.6))
+    sched = ((3.0, "k_t", 10.0), (6.0, "xdot_star", 0.0))  # both inside the profile's bounds
     log = sim_log("point-mass", seed=4, duration_s=10.0, schedule=sched)
     tab = analyze(log.tel).table
     gt = log.truth
@@ -133,9 +133,9 @@ def test_gain_and_speed_changes() -> None:
     err = np.abs(m["kappa"] - g["kappa_hip"]).to_numpy()
     assert np.median(err[after]) <= 0.01
     assert (m.loc[m["t_td"] > 3.2, "gain_k_t"] == 10.0).all()
-    assert (m.loc[m["t_td"] > 6.2, "gain_xdot_star"].round(3) == 0.6).all()
-    # the robot speeds up towards the new target speed
+    assert (m.loc[m["t_td"] > 6.2, "gain_xdot_star"].round(3) == 0.0).all()
+    # the robot slows down towards the new target speed (0.3 -> 0 m/s)
     assert (
         m.loc[m["t_td"] > 8.0, "speed_mean"].mean()
-        > m.loc[m["t_td"] < 6.0, "speed_mean"].mean() + 0.1
+        < m.loc[m["t_td"] < 6.0, "speed_mean"].mean() - 0.1
     )
