@@ -819,19 +819,7 @@ class RecordingExport:
 def writer_sink(writer: Any) -> Any:
     """A ``write(message)`` into a :class:`~jerboa_lab.ingest.mcap.RecordingWriter`."""
 
-    def write(m: Message) -> None:
-        c = m.channel
-        writer.write_message(
-            c.topic,
-            m.log_time_ns,
-            m.data,
-            schema_name=c.schema_name,
-            schema_encoding=c.schema_encoding,
-            schema_data=c.schema_data,
-            message_encoding=c.message_encoding,
-        )
-
-    return write
+    return writer.write_view_message
 
 
 def recording_events(

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from jerboa_lab.ingest.mcap.decoders.cdr import FRAME_MSG
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
 
 FRAMES_TOPIC = "/jerboa/can/frames"
@@ -48,17 +49,6 @@ POSE_FRAME = "sagittal"
 
 FRAME_TYPE = "can_msgs/msg/Frame"
 FDFRAME_TYPE = "can_msgs/msg/FdFrame"
-
-FRAME_MSG = """\
-std_msgs/Header header
-uint32 id
-bool is_rtr
-bool is_extended
-bool is_error
-uint8 dlc
-uint8[8] data
-"""
-"""``can_msgs/msg/Frame`` as ros_canopen / ros2_socketcan define it (classical CAN)."""
 
 FDFRAME_MSG = """\
 std_msgs/Header header

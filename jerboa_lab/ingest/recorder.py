@@ -217,16 +217,7 @@ class Recorder:
             self._writer.write_event(t, kind, data)
             self.events_written += 1
         for m in views:
-            c = m.channel
-            self._writer.write_message(
-                c.topic,
-                m.log_time_ns,
-                m.data,
-                schema_name=c.schema_name,
-                schema_encoding=c.schema_encoding,
-                schema_data=c.schema_data,
-                message_encoding=c.message_encoding,
-            )
+            self._writer.write_view_message(m)
             self.messages_written += 1
 
     def close(self) -> None:

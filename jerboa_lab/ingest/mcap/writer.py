@@ -394,6 +394,20 @@ class RecordingWriter:
             self._add(self._main, cid, _ns(t), _dumps(dict(obj)))
             self._maybe_wall_flush()
 
+    def write_view_message(self, m: Any) -> None:
+        """:meth:`write_message` of a message that carries its channel: ``m.channel`` (topic and
+        schema), ``m.log_time_ns`` and ``m.data`` (the Foxglove exporter's messages)."""
+        c = m.channel
+        self.write_message(
+            c.topic,
+            m.log_time_ns,
+            m.data,
+            schema_name=c.schema_name,
+            schema_encoding=c.schema_encoding,
+            schema_data=c.schema_data,
+            message_encoding=c.message_encoding,
+        )
+
     def write_message(
         self,
         topic: str,

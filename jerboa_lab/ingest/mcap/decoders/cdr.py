@@ -217,13 +217,18 @@ def decode_ros2_frames(blk: MessageBlock) -> tuple[FrameBatch, list[str]]:
     return fb, problems
 
 
-ROS2_FRAME_MSGDEF = """std_msgs/Header header
+FRAME_MSG = """\
+std_msgs/Header header
 uint32 id
 bool is_rtr
 bool is_extended
 bool is_error
 uint8 dlc
 uint8[8] data
+"""
+"""``can_msgs/msg/Frame`` as ros_canopen / ros2_socketcan define it (classical CAN)."""
+
+ROS2_FRAME_MSGDEF = FRAME_MSG + """\
 ================================================================================
 MSG: std_msgs/Header
 builtin_interfaces/Time stamp
