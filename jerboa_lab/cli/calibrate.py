@@ -20,6 +20,7 @@ from jerboa_lab.analysis.calibration import (
     encoder_means,
     zero_offsets,
 )
+from jerboa_lab.cli._common import add_no_progress
 from jerboa_lab.errors import ConfigError, InputFormatError
 
 HELP = "zero offsets from a stationary pose -> calibration file"
@@ -82,7 +83,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "-f", "--force", action="store_true",
         help="replace the output (and a differing DBC beside it) if it exists",
     )  # fmt: skip
-    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(p)
 
 
 def parse_angles(items: list[str], known: set[str]) -> dict[str, float]:

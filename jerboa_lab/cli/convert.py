@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from jerboa_lab.cli._common import add_no_progress
 from jerboa_lab.errors import ConfigError
 
 HELP = "convert logs: CAN logs -> MCAP, MCAP -> candump/asc/blf, telemetry -> csv/parquet/mat"
@@ -57,7 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--channel", help="CAN channel written to candump/ASC/BLF outputs (default can0 / 1)"
     )
     p.add_argument("-f", "--force", action="store_true", help="replace OUT if it exists")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(p)
     p.add_argument(
         "--strict",
         action="store_true",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "export a log to a Rerun recording (.rrd)"
 DESCRIPTION = """\
 Analyse a log and write a Rerun recording: the telemetry time series on a 'time' timeline and a
@@ -28,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--events", choices=("kinematic", "robot"), default="kinematic")
     p.add_argument("--profile", metavar="PROFILE", help="robot profile name or TOML")
     p.add_argument("-f", "--force", action="store_true", help="replace OUT.rrd if it exists")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(p)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "templates vs full model vs the simulated robot: one proposition table (markdown/csv)"
 DESCRIPTION = """\
 For each body (vertical, point-mass, planar) and operating point (the profile's default gains and
@@ -51,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="processes (default 1)")  # fmt: skip
     p.add_argument("-o", "--output", metavar="OUT", help="table: .md or .csv (default: stdout)")
     p.add_argument("-f", "--force", action="store_true", help="replace OUT if it exists")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (on stderr)")
+    add_no_progress(p)
 
 
 def parse_point(text: str) -> dict[str, float]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "estimate the inertia ratio i_b/i_t from a hanging-at-CoM tail-swing log"
 DESCRIPTION = """\
 Estimate the attitude inertia ratio i_b/i_t, the one scalar that fixes M2 (and so the pitch and
@@ -28,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", type=float, default=0.0, help="window start, s from log start")
     p.add_argument("--stop", type=float, default=float("inf"), help="window end, s")
     p.add_argument("--profile", default=None, help="profile TOML path or built-in name")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(p)
 
 
 def run(args: argparse.Namespace) -> int:

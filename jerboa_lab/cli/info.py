@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "summarise a log: duration, channels, per-ID counts, rates, drops"
 DESCRIPTION = """\
 Summarise a log file without converting it: duration and time span, CAN channels (or MCAP
@@ -42,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="refuse a CAN log with any damaged or cut line (default: skip and report them)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(p)
 
 
 def _fmt_time(t: float) -> str:

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "composition figure, return maps and stride summary -> html/pdf/png"
 DESCRIPTION = """\
 Analyse one or more logs and write the paper-style report:
@@ -69,7 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
              "a few seconds a body) to the verdicts and the return-map figure (group-by body)",
     )  # fmt: skip
     p.add_argument("--title", default="Jerboa Lab report")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(p)
     p.add_argument(
         "--strict",
         action="store_true",

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "run the simulated Jerboa: on a CAN bus in real time, or to a file"
 
 DESCRIPTION = """\
@@ -145,7 +147,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="a disarmed robot lying still on its boom (a log to calibrate from)",
     )  # fmt: skip
     f.add_argument("-f", "--force", action="store_true", help="replace FILE if it exists")
-    f.add_argument("--no-progress", action="store_true", help="no progress bars (on stderr)")
+    add_no_progress(f)
 
 
 # ----------------------------------------------------------------------------------- parsing

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+from jerboa_lab.cli._common import add_no_progress
+
 HELP = "batch stride analysis of many logs -> stride table (csv/parquet)"
 DESCRIPTION = """\
 Segment every log into strides (touchdown -> liftoff -> next touchdown) and write one row per
@@ -73,7 +75,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="ADDRESS",
         help="run the per-file jobs on a Dask scheduler, e.g. tcp://host:8786",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (on stderr)")
+    add_no_progress(p)
     p.add_argument(
         "--strict",
         action="store_true",
