@@ -346,9 +346,7 @@ class Firmware:
             tg["pump_accel_mps2"] = 0.0
             return
 
-        xdot, phi1, phi1d, theta1, phi2, phi2d, ts, tsd, chi, chidot = (
-            e[2], e[4], e[5], e[6], e[8], e[9], e[10], e[11], e[12], e[13]
-        )  # fmt: skip
+        _x, _z, xdot, _zd, phi1, phi1d, theta1, _th1d, phi2, phi2d, ts, tsd, chi, chidot = e
         if t - self._t_phase >= MIN_PHASE_S:  # debounced: no phase change sooner
             self._switch_phase(t, chi, chidot)
         g = self.gains
@@ -356,15 +354,15 @@ class Firmware:
         (m11, m12), (m21, m22) = self._m2
         # the paper's four controllers (jerboa_lab.templates.controllers), played back unchanged
         if self.mode == _STANCE:
-            gv = float(pump_accel(chi, chidot, self._omega, g["k_t"], g["eps"]))
+            gv = pump_accel(chi, chidot, self._omega, g["k_t"], g["eps"])  # floats in, float out
             tau_t = self._pump_torque(gv, theta1, phi2)
             if t - self._t_phase > STANDING_S:  # standing, not hopping: keep the tail up too
                 a2, a2d = m21 * phi1 + m22 * phi2, m21 * phi1d + m22 * phi2d
-                tau_t += float(shape_control(a2, a2d, k, k_g))
+                tau_t += shape_control(a2, a2d, k, k_g)
             tau_h = 0.0
             if self.pitch_control:  # tau_h = -g_p(a1, a1dot)
                 a1, a1d = m11 * phi1 + m12 * phi2, m11 * phi1d + m12 * phi2d
-                tau_h = -float(pitch_control(a1, a1d, k, k_g))
+                tau_h = -pitch_control(a1, a1d, k, k_g)
             tg["pump_accel_mps2"] = gv
         else:
             beta = self._td_angle(self._flight_speed(phi1, phi1 + phi2, xdot))
@@ -373,7 +371,7 @@ class Firmware:
             if since < SWING_RAMP_S:  # the toe may still touch the ground: swing it gently
                 tau_h *= since / SWING_RAMP_S
             a2, a2d = m21 * phi1 + m22 * phi2, m21 * phi1d + m22 * phi2d
-            tau_t = float(shape_control(a2, a2d, k, k_g))
+            tau_t = shape_control(a2, a2d, k, k_g)
             tg["td_angle_rad"] = beta
             tg["pump_accel_mps2"] = 0.0
         lim = self._stall
@@ -454,7 +452,7 @@ class Firmware:
     def _td_angle(self, xdot: float) -> float:
         """Raibert stepping: beta = xdot T_s / (2 rho_l) + k_p (xdot - xdot*), plus any leap."""
         g = self.gains
-        beta = float(raibert_td_angle(xdot, g["t_s"], self._rho_l, g["k_p"], g["xdot_star"]))
+        beta = raibert_td_angle(xdot, g["t_s"], self._rho_l, g["k_p"], g["xdot_star"])
         if g["leap"] > 0.0:
             direction = 1.0 if (g["xdot_star"] if abs(xdot) < 0.05 else xdot) >= 0 else -1.0
             beta += direction * g["leap"]

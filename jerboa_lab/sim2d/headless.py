@@ -25,6 +25,9 @@ from jerboa_lab.sim2d.firmware import Firmware
 from jerboa_lab.sim2d.model import SENSOR_FIELDS, TRUE_FIELDS, HopperSim, Sensors, TrueState
 from jerboa_lab.sim2d.params import SimParams
 
+_ROUND = 1.5 * 2.0**52
+"""Adding and subtracting it rounds a float to the nearest integer, ties to even (see advance)."""
+
 FIRMWARE_FIELDS = ("mode", "stride", "armed", "td_angle_rad", "pump_accel_mps2", "target_speed_mps")
 
 
@@ -173,18 +176,21 @@ class SimLoop:
             vel = (vel[0] + nz[7], vel[1] + nz[8], vel[2] + nz[9], vel[3] + nz[10])
         q = self._q
         if q is not None:  # what the firmware reads off its encoders: the bus resolution
+            # (x + R) - R is round-half-even(x), exactly Python's round(), for |x| < 2**51,
+            # without its call and int object: 2.5x faster, and ten of them run every tick
             qy, qe, qp, qm, qv, iy, ie, ip, im, iv = q
             p0, p1, p2, p3 = pos
             v0, v1, v2, v3 = vel
+            R = _ROUND
             fw._control(
                 t,
-                round(yaw * iy) * qy,
-                round(elev * ie) * qe,
-                round(pitch * ip) * qp,
-                (round(p0 * im) * qm, round(p1 * im) * qm, round(p2 * im) * qm,
-                 round(p3 * im) * qm),
-                (round(v0 * iv) * qv, round(v1 * iv) * qv, round(v2 * iv) * qv,
-                 round(v3 * iv) * qv),
+                ((yaw * iy + R) - R) * qy,
+                ((elev * ie + R) - R) * qe,
+                ((pitch * ip + R) - R) * qp,
+                (((p0 * im + R) - R) * qm, ((p1 * im + R) - R) * qm, ((p2 * im + R) - R) * qm,
+                 ((p3 * im + R) - R) * qm),
+                (((v0 * iv + R) - R) * qv, ((v1 * iv + R) - R) * qv, ((v2 * iv + R) - R) * qv,
+                 ((v3 * iv + R) - R) * qv),
             )  # fmt: skip
         else:
             fw._control(t, yaw, elev, pitch, pos, vel)

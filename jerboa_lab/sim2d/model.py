@@ -571,17 +571,17 @@ class HopperSim:
             and t - self._t_loaded < 2.0 / self._hz
             and t - self._t_begin > SLIP_GRACE_S
         ):
-            vx = views[3][_V] if views is not None else _cp.cpBodyGetVelocity(self.toe._body).x
+            vx = views[3][10] if views is not None else _cp.cpBodyGetVelocity(self.toe._body).x
             slipping = abs(vx) > SLIP_SPEED_MPS
             if slipping and not self._slipping:
                 self.events.append(("slip", t))
             self._slipping = slipping
         if not self._fallen:
-            if views is not None:
-                z, a = views[1][_P + 1], views[0][_A]  # the hip (thigh CoG), the pitch
+            if views is not None:  # literal offsets (_P + 1, _A): this runs at 500 Hz
+                z, a = views[1][9], views[0][14]  # the hip (thigh CoG), the pitch
             else:
                 c = self.chassis._body
                 z, a = _cp.cpBodyGetPosition(c).y, _cp.cpBodyGetAngle(c)
-            if z < FALL_HEIGHT_M or abs(a) > FALL_PITCH_RAD:
+            if z < FALL_HEIGHT_M or a > FALL_PITCH_RAD or a < -FALL_PITCH_RAD:
                 self._fallen = True
                 self.events.append(("fall", t))
