@@ -70,3 +70,36 @@ class PreconditionError(JerboaError, ValueError):
         self.value = value
         self.limit = limit
         super().__init__(msg)
+
+
+class NoMatchingFramesError(JerboaError, ValueError):
+    """A log holds no frame of the robot profile's messages: a wrong bus, or a wrong profile.
+
+    ``seen`` is the log's most frequent ``(arbitration ID, frames)``, ``expected`` the profile's
+    ``(message, ID)`` that carry what the analysis needs; the message names both.
+    """
+
+    def __init__(
+        self,
+        msg: str,
+        seen: tuple[tuple[int, int], ...] = (),
+        expected: tuple[tuple[str, int], ...] = (),
+    ):
+        self.seen = tuple(seen)
+        self.expected = tuple(expected)
+        super().__init__(msg)
+
+
+class MissingQuantityError(NoMatchingFramesError):
+    """Frames of the profile arrived, but a quantity the analysis needs never did
+    (``missing``: telemetry column names, e.g. ``z_m`` when no boom frame arrived)."""
+
+    def __init__(
+        self,
+        msg: str,
+        missing: tuple[str, ...],
+        seen: tuple[tuple[int, int], ...] = (),
+        expected: tuple[tuple[str, int], ...] = (),
+    ):
+        self.missing = tuple(missing)
+        super().__init__(msg, seen, expected)

@@ -74,3 +74,13 @@ def test_sigterm_closes_a_recording_cleanly(tmp_path):
     assert "Traceback" not in err
     rec = read_recording(out)
     assert not rec.truncated and not rec.problems
+
+
+@pytest.mark.parametrize("cmd", [["demo"], ["dashboard", "--can", "virtual:refused-port"]])
+def test_a_refused_port_leaves_no_recording_behind(tmp_path, cmd):
+    # the port is checked before the recording is created: a failed start writes no empty file
+    from jerboa_lab.cli import main
+
+    rec = tmp_path / "r.mcap"
+    assert main([*cmd, "--port", "0", "--record", str(rec), "--duration", "1"]) == 1
+    assert not rec.exists()

@@ -81,6 +81,9 @@ class StrideJob:
     t_max: float = 1.0  # time alignment window, s (trimmed later to the strides' length)
     csv_rows: bool = False  # also format the table as CSV rows in the worker (see write_table)
     strict: bool = False  # a damaged or cut CAN-log line fails the file (default: skip, warn)
+    mapping: str | None = None  # mapping file for MCAP topics of decoded signals (--mapping)
+    settings: tuple[tuple[str, Any], ...] = ()  # body parameters, dotted keys (--set)
+    sidecar: bool = True  # also read each log's <log>.jerboa.toml (ingest.bodyparams)
 
 
 @dataclass
@@ -97,6 +100,7 @@ class FileResult:
     warnings: list[str] = field(default_factory=list)  # no frame of the profile, no strides, damage
     source_path: str = ""  # the input's absolute path
     sha256: str = ""  # of the input's bytes
+    body_parameters: dict[str, Any] = field(default_factory=dict)  # --set / sidecar applied
 
     @property
     def status(self) -> str:
@@ -186,8 +190,10 @@ def analyze_telemetry(
         table.insert(at, "source_path", source_path)
         table.insert(at + 1, "source_sha256", sha256)
     if len(tel) and not len(table):
-        warnings.append(f"no strides in {tel.duration_s:.1f} s of telemetry")
+        why = no_strides_reason(tel, len(a.events))
+        warnings.append(f"0 strides in {tel.duration_s:.1f} s of telemetry: {why}")
     r = FileResult(name, table, "", a.leg_fit, float(tel.duration_s), warnings=warnings)
+    r.body_parameters = dict(tel.meta.extra.get("body_parameters") or {})
     r.source_path, r.sha256 = source_path, sha256
     if job.csv_rows:  # formatting floats is most of a CSV's cost: done here, in parallel
         r.csv = table.to_csv(index=False, header=False)
@@ -196,6 +202,41 @@ def analyze_telemetry(
 
         r.samples = stride_samples(a, align=job.align, n=job.samples, t_max=job.t_max)
     return r
+
+
+
+
+
+def no_strides_reason(tel: Any, n_touchdowns: int) -> str:
+    """Why a table that loaded gives no stride, for the "0 strides" warning.
+
+    ``not hopping`` when the hip height barely changes over the valid samples, ``no touchdown
+    found`` when it does but no touchdown was detected, else too few touchdowns for a stride
+    (a stride runs from one touchdown to the next).
+    """
+    import numpy as np
+
+    from jerboa_lab.model.telemetry import STRIDE_QUANTITIES
+
+    missing = [
+        q
+        for q in STRIDE_QUANTITIES
+        if q not in tel.columns or not np.isfinite(np.asarray(tel.columns[q], np.float64)).any()
+    ]
+    if missing:
+        return "quantity missing: " + ", ".join(missing) + " never arrived"
+    valid = np.asarray(tel.columns.get("valid", np.zeros(len(tel), bool)), bool)
+    if not valid.any():
+        return "no valid sample: the quantities never arrive together (gaps everywhere)"
+    z = np.asarray(tel.columns["z_m"], np.float64)[valid]
+    z = z[np.isfinite(z)]
+    ptp = float(np.ptp(z)) if z.size else 0.0
+    span = f"{valid.sum() / max(float(tel.meta.rate_hz), 1e-9):.1f} s of valid samples"
+    if ptp < 0.01:
+        return f"not hopping: the hip height varies by {ptp * 1e3:.1f} mm over {span}"
+    if n_touchdowns == 0:
+        return f"no touchdown found in {span} (the hip height varies by {ptp * 1e2:.1f} cm)"
+    return f"only {n_touchdowns} touchdown(s) in {span}: a stride needs two"
 
 
 ANALYSIS_COLUMNS: tuple[str, ...] = (
@@ -231,7 +272,15 @@ def analyze_file(path: str | Path, job: StrideJob = StrideJob()) -> FileResult:
     src = str(Path(path).resolve())
     try:
         sha = file_sha256(path)
-        tel = jerboa_lab.load(path, profile=job.profile, strict=job.strict)
+        tel = jerboa_lab.load(
+            path,
+            profile=job.profile,
+            strict=job.strict,
+            mapping=job.mapping,
+            settings=dict(job.settings),
+            sidecar=job.sidecar,
+            require=True,  # no frame of the profile, or a quantity missing: a named failed input
+        )
         return analyze_telemetry(tel, job, str(path), source_path=src, sha256=sha)
     except JerboaError as e:
         return FileResult(str(path), None, _without_path(str(e), path), source_path=src)
@@ -475,6 +524,7 @@ def _inputs_doc(results: Sequence[FileResult]) -> list[dict[str, Any]]:
             "strides": 0 if r.table is None else int(len(r.table)),
             "error": r.error,
             "warnings": list(r.warnings),
+            **({"body_parameters": r.body_parameters} if r.body_parameters else {}),
         }
         for r in results
     ]

@@ -1,8 +1,12 @@
 """Encoder zero offsets from a still pose in a fixture of known joint angles.
 
-For each motor the calibrated angle is ``direction * (encoder - zero_rad)``, so
-``zero_rad = mean(encoder) - direction * known``; for the boom encoders ``angle = encoder -
-zero``, so ``zero = mean(encoder) - known``. The estimate holds only if the robot was still for
+The encoders are the profile's mapped angles (:meth:`Profile.quantities`): the boom's yaw,
+elevation and pitch and each motor's position, wherever on the bus they live and in whatever unit
+(``encoder`` below is the signal in radians, before the zero: the DBC's scale and offset and the
+profile's unit conversion applied). For each motor the calibrated angle is
+``direction * (encoder - zero_rad) / gear_ratio``, so
+``zero_rad = mean(encoder) - direction * gear_ratio * known``; for the boom encoders
+``angle = encoder - zero``, so ``zero = mean(encoder) - known``. The estimate holds only if the robot was still for
 long enough: :func:`check_still` refuses a pose that moved more than a limit, or a window too
 short or too sparse, naming the encoder and the figure that failed.
 """
@@ -23,6 +27,7 @@ __all__ = [
     "MIN_FRAMES",
     "MIN_DURATION_S",
     "Encoder",
+    "encoders",
     "encoder_means",
     "check_still",
     "zero_offsets",
@@ -46,30 +51,45 @@ class Encoder:
     span_s: float = 0.0  # time from its first to its last frame
 
 
+def encoders(profile: Any) -> dict[str, Any]:
+    """The encoders calibrate zeroes: boom axis or motor name -> its :class:`SignalMap`
+    (the boom's three angles, then every motor whose position the profile maps)."""
+    q = profile.quantities()
+    out = {axis: q[f"boom.{axis}"] for axis in BOOM_KEYS if f"boom.{axis}" in q}
+    for m in profile.motors:
+        if f"motors.{m}.position" in q:
+            out[m] = q[f"motors.{m}.position"]
+    return out
+
+
 def encoder_means(frames: Any, profile: Any) -> dict[str, Encoder]:
-    """Raw (uncalibrated) mean angle of every encoder in the frames, unwrapped before averaging."""
+    """Uncalibrated mean angle (rad, before the zero) of every encoder of the profile in the
+    frames: integer fields unwrapped at their bit width, modular floats at their modulus."""
     from jerboa_lab.model.convert import unwrap_counts
-    from jerboa_lab.model.profile import MOTORS, motor_message
 
     codec = profile.codec
     split = codec.split(frames)
-    want: dict[str, tuple[str, str]] = {
-        m: (motor_message("MotorStatus", m), "position") for m in MOTORS
-    }
-    want.update({axis: ("Boom", axis) for axis in BOOM_KEYS})
     out: dict[str, Encoder] = {}
-    for name, (msg, sig) in want.items():
+    for name, sm in encoders(profile).items():
+        msg = sm.message
         tf, data = split.by_name.get(msg, (np.empty(0), np.empty((0, 8), np.uint8)))
         if len(tf) < MIN_FRAMES:
             raise InputFormatError(
-                f"only {len(tf)} {msg} frames in the window (need {MIN_FRAMES}): is the robot "
-                "powered and on this bus?"
+                f"only {len(tf)} {msg} frames in the window (need {MIN_FRAMES}) for {name} "
+                f"({sm.ref}): is the robot powered and on this bus?"
             )
-        lay = codec.messages[msg].signals[sig]
+        lay = codec.messages[msg].signals[sm.signal]
         order = np.argsort(tf, kind="stable")
-        raw = codec.decode_raw(msg, data[order])[sig]
-        counts = unwrap_counts(raw, 1 << lay.length)
-        rad = counts * lay.scale + lay.offset
+        raw = codec.decode_raw(msg, data[order])[sm.signal]
+        if not lay.is_float:
+            x = unwrap_counts(raw, 1 << lay.length)
+        elif sm.wrap and sm.modulus:
+            x = np.unwrap(np.asarray(raw, np.float64), period=float(sm.modulus))
+        else:
+            x = np.asarray(raw, np.float64)
+        rad = (x * lay.scale + lay.offset) * sm.factor + sm.offset
+        if not np.isfinite(rad).all():
+            raise InputFormatError(f"{sm.ref}: non-finite values in the window ({name})")
         span = float(tf[order[-1]] - tf[order[0]])
         out[name] = Encoder(name, float(rad.mean()), float(np.ptp(rad)), len(rad), span)
     return out
@@ -105,14 +125,16 @@ def check_still(
 def zero_offsets(
     enc: Mapping[str, Encoder], profile: Any, angles: Mapping[str, float]
 ) -> dict[str, float]:
-    """New zero offsets: motors zero = enc - direction * known; boom zero = enc - known."""
+    """New zero offsets: motors zero = enc - direction * gear_ratio * known (the known joint
+    angle seen at the motor); boom zero = enc - known."""
     out: dict[str, float] = {}
     for name, e in enc.items():
         known = angles.get(name, 0.0)
         if name in BOOM_KEYS:
             out[name] = e.mean - known
         else:
-            out[name] = e.mean - profile.motors[name].direction * known
+            mc = profile.motors[name]
+            out[name] = e.mean - mc.direction * mc.gear_ratio * known
     return out
 
 

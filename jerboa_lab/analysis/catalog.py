@@ -76,6 +76,9 @@ class CatalogJob:
     """Options of the per-file indexing job (picklable)."""
 
     profile: str | None = None
+    mapping: str | None = None  # mapping file for MCAP topics of decoded signals (--mapping)
+    settings: tuple[tuple[str, Any], ...] = ()  # body parameters, dotted keys (--set)
+    sidecar: bool = True  # also read each log's <log>.jerboa.toml
 
 
 @dataclass
@@ -176,7 +179,13 @@ def index_file(path: str | Path, job: CatalogJob = CatalogJob()) -> CatalogRow:
         values.update(path=str(p.resolve()), name=p.name, status="failed", error=str(e))
         return CatalogRow(str(p), values)
     try:
-        tel = jerboa_lab.load(p, profile=job.profile)
+        tel = jerboa_lab.load(
+            p,
+            profile=job.profile,
+            mapping=job.mapping,
+            settings=dict(job.settings),
+            sidecar=job.sidecar,
+        )
         res = analyze_telemetry(tel, StrideJob(profile=job.profile), str(p))
     except JerboaError as e:
         values.update(status="failed", error=_without_path(str(e), p))

@@ -404,6 +404,9 @@ def analyze(
 ) -> StrideAnalysis:
     """Segment a telemetry table and build its stride table (optionally fitting the leg first)."""
     profile = load_profile(profile)
+    over = (getattr(tel.meta, "extra", {}) or {}).get("profile_overrides") or {}
+    if any(profile.overrides.get(k) != v for k, v in over.items()):  # --set / sidecar of the log
+        profile = load_profile(profile, overrides=over)
     session = session_overrides(tel.meta)
     if params is None:
         kw = {k: session[k] for k in ("m_tail", "com_body") if k in session}

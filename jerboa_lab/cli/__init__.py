@@ -31,6 +31,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fidelity",
         "templates vs full model vs the simulated robot: one proposition table (markdown/csv)",
     ),
+    "experiment": (
+        "experiment",
+        "the paper's experiments, one command each, on the sim or on --logs -> figure, table",
+    ),
     "record": ("record", "record every frame of a live CAN bus to MCAP, losslessly"),
     "info": ("info", "summarise a log: duration, channels, per-ID counts, rates, drops"),
     "convert": (

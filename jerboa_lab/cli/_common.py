@@ -73,6 +73,8 @@ def _hint(msg: str, args: argparse.Namespace) -> str:
     """The flag a CLI user can change, added to a library message that cannot name it."""
     if getattr(args, "events", None) == "robot" and "robot events need" in msg:
         return msg + " (run without --events robot)"
+    if "no frame of the robot profile's messages" in msg and not getattr(args, "profile", None):
+        return msg + "; a robot of your own: --profile ITS.toml (docs/describe-your-robot.md)"
     return msg
 
 
@@ -96,3 +98,79 @@ def batch_exit(results: Sequence[Any]) -> int:
     if not bad:
         return EXIT_OK
     return EXIT_PARTIAL if some else EXIT_ERROR
+
+
+def add_log_inputs(p: argparse.ArgumentParser, *, body: bool = True) -> None:
+    """``--mapping`` (and, with ``body``, ``--set`` and ``--no-sidecar``) for commands that read logs."""
+    p.add_argument(
+        "--mapping", metavar="FILE",
+        help="mapping file: which MCAP topic fields feed which telemetry columns, for decoded "
+             "signals (docs/recording-format.md); CAN frame channels of the same file are read too",
+    )  # fmt: skip
+    if not body:
+        return
+    p.add_argument(
+        "--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+        help="a body parameter the log lacks, repeatable: any profile key "
+             "(robot.com_offset_m=[-0.01,0]) or session.tail_mass_kg / session.com_offset_m / "
+             "session.body (as an MCAP's session declares them); wins over LOG.jerboa.toml",
+    )  # fmt: skip
+    p.add_argument(
+        "--no-sidecar", action="store_true",
+        help="ignore the sidecar file LOG.jerboa.toml beside each log (docs/cli.md)",
+    )  # fmt: skip
+
+
+def log_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--set`` items as dotted keys -> values."""
+    from jerboa_lab.ingest.bodyparams import parse_set
+
+    return parse_set(getattr(args, "settings", None) or [])
+
+
+def job_inputs(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`~jerboa_lab.analysis.batch.StrideJob` fields of :func:`add_log_inputs`."""
+    return {
+        "mapping": getattr(args, "mapping", None),
+        "settings": tuple(log_settings(args).items()),
+        "sidecar": not getattr(args, "no_sidecar", False),
+    }
+
+
+def load_log(args: argparse.Namespace, path: str | Path, **kw: Any) -> Any:
+    """``jerboa_lab.load`` with the command's ``--profile``, ``--mapping``, ``--set`` and sidecar."""
+    import jerboa_lab
+
+    kw.setdefault("progress", not getattr(args, "no_progress", True))
+    kw.setdefault("require", True)  # a log the analysis cannot use is an error, named
+    return jerboa_lab.load(
+        path,
+        profile=getattr(args, "profile", None),
+        mapping=getattr(args, "mapping", None),
+        settings=log_settings(args),
+        sidecar=not getattr(args, "no_sidecar", False),
+        **kw,
+    )
+
+
+def log_profile(args: argparse.Namespace, path: str | Path | None = None) -> Any:
+    """The command's ``--profile`` with the ``--set`` keys (and ``path``'s sidecar) applied."""
+    from jerboa_lab.ingest.bodyparams import body_parameters
+    from jerboa_lab.model.profile import load_profile
+
+    sidecar = path is not None and not getattr(args, "no_sidecar", False)
+    params = body_parameters(path or "", log_settings(args), sidecar=sidecar)
+    return load_profile(getattr(args, "profile", None), overrides=params.get("profile") or None)
+
+
+def describe_body_parameters(bp: dict[str, Any]) -> str:
+    """``robot.com_offset_m = [0.004, 0.01] (--set), session.tail_mass_kg = 0.12 (run.log.jerboa.toml)``."""
+    if not bp:
+        return ""
+    origin = bp.get("from", {})
+    parts = []
+    for key, value in (bp.get("set") or {}).items():
+        src = str(origin.get(key) or "")
+        where = src if src in ("", "--set") else Path(src).name
+        parts.append(f"{key} = {value}" + (f" ({where})" if where else ""))
+    return ", ".join(parts)

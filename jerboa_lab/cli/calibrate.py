@@ -18,9 +18,10 @@ from jerboa_lab.analysis.calibration import (
     check_still,
     edit_toml,
     encoder_means,
+    encoders,
     zero_offsets,
 )
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 from jerboa_lab.errors import ConfigError, InputFormatError
 
 HELP = "zero offsets from a stationary pose -> calibration file"
@@ -28,9 +29,12 @@ DESCRIPTION = """\
 Compute encoder zero offsets while the robot stands still in its calibration fixture, whose
 joint angles are known, and write them into a copy of the profile's calibration TOML.
 
-For each motor (hip_left, hip_right, tail_a, tail_b) the calibrated angle is
-direction * (encoder - zero_rad), so zero_rad = mean(encoder) - direction * known_angle; for the
-boom encoders (yaw, elevation, pitch) angle = encoder - zero, so zero = mean(encoder) - known.
+The encoders are the profile's: the boom's yaw, elevation and pitch and each motor whose
+position it maps (the Jerboa's hip_left, hip_right, tail_a, tail_b), read from whichever
+message and signal the profile names, in radians before the zero. For each motor the calibrated
+angle is direction * (encoder - zero_rad) / gear_ratio, so zero_rad = mean(encoder) - direction *
+gear_ratio * known_angle; for the boom encoders angle = encoder - zero, so zero = mean(encoder) -
+known.
 Known angles are 0 unless given with --angle (radians, in Jerboa Lab's sign conventions:
 counter-clockwise positive seen from the robot's right side).
 
@@ -59,6 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "-o", "--output", required=True, metavar="FILE.toml", help="calibration file to write"
     )
     p.add_argument("--profile", help="profile to start from (default: jerboa-boom-v1)")
+    add_log_inputs(p)  # --set keys are written into the calibration file too
     p.add_argument(
         "--seconds", type=float, default=2.0, help="live: seconds to average (default 2)"
     )
@@ -70,7 +75,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME=RAD",
-        help="known fixture angle (hip_left hip_right tail_a tail_b yaw elevation pitch); repeatable",
+        help="known fixture angle of a motor's joint or a boom axis (the Jerboa's hip_left "
+        "hip_right tail_a tail_b; yaw elevation pitch); repeatable",
     )
     p.add_argument(
         "--max-motion",
@@ -84,6 +90,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="replace the output (and a differing DBC beside it) if it exists",
     )  # fmt: skip
     add_no_progress(p)
+
+
+def _override_values(overrides: Any) -> dict[tuple[str, str], str]:
+    """The ``--set`` / sidecar profile keys as ``edit_toml`` values, so the file keeps them."""
+    import json
+
+    out = {}
+    for key, value in overrides.items():
+        sec, _, name = str(key).rpartition(".")
+        if not sec or "." in sec:
+            raise ConfigError(
+                f"--set {key}: calibrate writes keys of one table, e.g. robot.com_offset_m"
+            )
+        out[(sec, name)] = json.dumps(value)
+    return out
 
 
 def parse_angles(items: list[str], known: set[str]) -> dict[str, float]:
@@ -141,7 +162,9 @@ def _frames_live(args: argparse.Namespace, profile: Any) -> Any:
 def _frames_file(args: argparse.Namespace, profile: Any) -> Any:
     from jerboa_lab.ingest import read_frames
 
-    frames, _ = read_frames(args.from_file, profile=profile, progress=not args.no_progress)
+    frames, _ = read_frames(
+        args.from_file, profile=profile, progress=not args.no_progress, mapping=args.mapping
+    )
     frames = frames.sorted_by_time()
     if not len(frames):
         raise InputFormatError(f"{args.from_file}: no CAN frames")
@@ -154,35 +177,37 @@ def _frames_file(args: argparse.Namespace, profile: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from jerboa_lab.cli._common import refuse_existing
-    from jerboa_lab.model.profile import MOTORS, load_profile
+    from jerboa_lab.cli._common import log_profile, refuse_existing
+    from jerboa_lab.model.profile import load_profile
 
     out = Path(args.output)
     if out.suffix.lower() != ".toml":
         raise ConfigError(f"{out}: calibration files are TOML; name it *.toml")
     refuse_existing(out, args.force)
-    profile = load_profile(args.profile)
-    angles = parse_angles(args.angle, set(MOTORS) | set(BOOM_KEYS))
+    profile = log_profile(args, args.from_file)
+    angles = parse_angles(args.angle, set(encoders(profile)))
     frames = _frames_live(args, profile) if args.can else _frames_file(args, profile)
     enc = encoder_means(frames, profile)
     # a file's window is checked for length; live, the window is --seconds of the bus
     check_still(enc, args.max_motion, 0.0 if args.can else MIN_DURATION_S)
     zeros = zero_offsets(enc, profile, angles)
     values = calibration_values(zeros)
-    # the DBC travels with the calibration so the new profile loads on its own
-    dbc_dst = out.parent / profile.dbc_path.name
-    if dbc_dst.resolve() != profile.dbc_path.resolve():
-        if (
-            dbc_dst.exists()
-            and dbc_dst.read_bytes() != profile.dbc_path.read_bytes()
-            and not args.force
-        ):
+    # the DBC files travel with the calibration so the new profile loads on its own
+    dbc_names = []
+    for dbc in profile.dbc_paths or (profile.dbc_path,):
+        dbc_dst = out.parent / dbc.name
+        dbc_names.append(dbc_dst.name)
+        if dbc_dst.resolve() == dbc.resolve():
+            continue
+        if dbc_dst.exists() and dbc_dst.read_bytes() != dbc.read_bytes() and not args.force:
             raise ConfigError(
                 f"{dbc_dst} exists and differs from the profile's DBC; pass --force to replace it"
             )
         out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(profile.dbc_path, dbc_dst)
-    values[("profile", "dbc")] = f'"{dbc_dst.name}"'
+        shutil.copyfile(dbc, dbc_dst)
+    quoted = [f'"{n}"' for n in dbc_names]
+    values[("profile", "dbc")] = quoted[0] if len(quoted) == 1 else f"[{', '.join(quoted)}]"
+    values.update(_override_values(profile.overrides))
     src_desc = args.can or args.from_file
     stamp = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     header = (

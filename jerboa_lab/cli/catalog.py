@@ -47,7 +47,7 @@ SHOWN = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from jerboa_lab.cli._common import add_no_progress
+    from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 
     p.add_argument(
         "inputs", nargs="+", metavar="DIR",
@@ -58,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--jobs", "-j", type=int, default=None, metavar="N", help="processes (default: all cores)"
     )
     p.add_argument("--profile", metavar="PROFILE", help="robot profile for logs that carry none")
+    add_log_inputs(p)
     p.add_argument(
         "--dask",
         metavar="ADDRESS",
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _build(args: argparse.Namespace) -> int:
     from jerboa_lab.analysis.catalog import CatalogJob, build_catalog, parquet_beside
-    from jerboa_lab.cli._common import EXIT_ERROR, EXIT_OK, EXIT_PARTIAL
+    from jerboa_lab.cli._common import EXIT_ERROR, EXIT_OK, EXIT_PARTIAL, job_inputs
 
     out = Path(args.output)
     if out.suffix.lower() not in (".duckdb", ".db"):
@@ -103,7 +104,7 @@ def _build(args: argparse.Namespace) -> int:
     rep = build_catalog(
         args.inputs,
         out,
-        job=CatalogJob(profile=args.profile),
+        job=CatalogJob(profile=args.profile, **job_inputs(args)),
         jobs=args.jobs,
         progress=not args.no_progress,
         rebuild=args.rebuild,

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 from jerboa_lab.errors import ConfigError
 
 HELP = "convert logs: CAN logs -> MCAP, MCAP -> candump/asc/blf, telemetry -> csv/parquet/mat"
@@ -25,6 +25,12 @@ Convert a log; the output format is chosen by the suffix of OUT.
 IN may be any supported input: MCAP (.mcap), candump -L (.log), Vector (.asc, .blf), PCAN (.trc),
 python-can CSV frames (.csv), gzip'd text logs. Note that .csv means CAN frames as an input and
 a telemetry table as an output.
+
+A telemetry table is refused (exit 1) when no frame of IN matches the profile: the message
+lists IN's ten most frequent IDs and the messages the profile expects. When a quantity the
+stride analysis needs never arrives (no boom frame, say), the table is written and the exit
+code is 2, naming it. --set KEY=VALUE and a sidecar IN.jerboa.toml (see strides --help) are
+applied to the profile; they are kept in the table's metadata.
 
 examples:
   jerboa-lab convert capture.asc -o capture.mcap            # a lab's old log into our format
@@ -48,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--profile",
         help="robot profile name or TOML path (default: the recording's, else jerboa-boom-v1)",
     )
-    p.add_argument("--mapping", help="mapping file for MCAPs that carry decoded signals")
+    add_log_inputs(p)
     p.add_argument(
         "--rate-hz",
         type=float,
@@ -117,19 +123,14 @@ def run(args: argparse.Namespace) -> int:
     if args.ros2 and (kind != "mcap" or args.foxglove):
         raise ConfigError("--ros2 writes a ROS 2 bag into an .mcap OUT (not with --foxglove)")
     if kind == "table":
-        from jerboa_lab.cli._common import Stages
-        from jerboa_lab.ingest import load
+        from jerboa_lab.cli._common import Stages, load_log
 
         with Stages(["reading and converting", "writing"], "convert", progress) as st:
             with st.step("reading and converting"):
-                tel = load(
-                    src,
-                    profile=args.profile,
-                    rate_hz=args.rate_hz,
-                    mapping=args.mapping,
-                    progress=progress,
-                    strict=args.strict,
-                )
+                tel = load_log(
+                    args, src, rate_hz=args.rate_hz, progress=progress, strict=args.strict,
+                    require="frames",  # nothing of the profile: refused
+                )  # fmt: skip
             with st.step("writing"):
                 write_table(tel, out, progress=progress)
         print(f"{out}: {len(tel)} rows x {len(tel.columns)} columns ({tel.duration_s:.1f} s)")
@@ -137,6 +138,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"note: {src} is truncated: its end is missing")
         for p in tel.meta.extra.get("problems", ()) or ():
             print(f"note: {p}")
+        missing = tel.meta.extra.get("missing_quantities")
+        if missing:  # written, but the stride analysis could not use it
+            print(f"jerboa-lab: warning: {missing['message']}", file=sys.stderr)
+            return 2
         return 0
     from jerboa_lab.ingest import read_frames
 

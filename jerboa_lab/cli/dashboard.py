@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from jerboa_lab.cli._common import add_force, refuse_existing
-from jerboa_lab.cli.demo import add_server_arguments
+from jerboa_lab.cli._common import add_force, add_log_inputs, refuse_existing
+from jerboa_lab.cli.demo import add_server_arguments, layout_options
 
 HELP = "live dashboard against a real bus, or --replay a recording"
 DESCRIPTION = """\
@@ -15,7 +15,10 @@ The web dashboard (the same page as 'jerboa-lab demo') on one of:
   --can SPEC          a live CAN bus (INTERFACE:CHANNEL, see docs/can-interfaces.md), optionally
                       recorded with --record; the gain panel, Arm/Disarm and E-STOP send frames
                       on this bus
-  --replay FILE.mcap  a recording played back through the same views (read-only), --speed X
+  --replay FILE.mcap  a recording played back through the same views (read-only), --speed X;
+                      it starts when the first browser connects (--paused: on Play) and stops
+                      on its last frame (--loop: starts over); the Live tab's Timeline panel
+                      pauses, seeks, steps and changes speed (the live buffer's too)
   --compare A B ...   recordings side by side in the Compare tab, grouped by body, tail mass,
                       file or gain (can be combined with --can or --replay)
   --compare-catalog lab.duckdb --where "body='planar'"
@@ -53,8 +56,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", metavar="FILE.mcap", help="record the live bus (with --can)")
     add_force(p, "the --record file")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed (default 1)")
+    p.add_argument("--loop", action="store_true", help="replay: start over at the end")
+    p.add_argument(
+        "--paused", action="store_true", help="replay: wait for Play (default: the first browser)"
+    )
     p.add_argument("--bitrate", type=int, help="bitrate in bit/s for interfaces that set it")
     p.add_argument("--profile", help="robot profile name or TOML path (default: jerboa-boom-v1)")
+    add_log_inputs(p)  # for --replay: mapped topics, body parameters (--set, sidecar)
     p.add_argument("--body", help="body configuration (recorded with --record)")
     p.add_argument("--tail-mass", type=float, metavar="KG", help="tail mass in kg (recorded)")
     p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds")
@@ -99,12 +107,19 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "foxglove", False) and not (args.can or args.replay):
         raise ConfigError("--foxglove serves a live bus or a replay: give --can or --replay")
     profile = load_profile(args.profile)
+    if args.replay:  # the replayed log's body parameters (--set, its sidecar) in every view
+        from jerboa_lab.cli._common import log_profile
+
+        profile = log_profile(args, args.replay)
+    layouts = layout_options(args)
     feed = None
     bus = None
     extra: list[str] = []
     if args.can:
         from jerboa_lab.ingest.livebus import LiveBusSource
+        from jerboa_lab.webui.server import check_address
 
+        check_address(args.host, args.port)  # before --record's file exists: a refusal leaves none
         meta = {}
         if args.body:
             meta["body"] = args.body
@@ -117,11 +132,34 @@ def run(args: argparse.Namespace) -> int:
         extra.append(f"  CAN bus:               {args.can}")
         extra.append(f"  recording:             {args.record or 'off'}")
     elif args.replay:
+        from jerboa_lab.ingest.bodyparams import sidecar_path
         from jerboa_lab.webui.replay import ReplayFeed, load_recording_telemetry
 
-        tel, _rec = load_recording_telemetry(args.replay, None if args.profile is None else profile)
-        feed = ReplayFeed(tel, speed=args.speed, label=str(args.replay))
-        extra.append(f"  replay:                {args.replay} at {args.speed:g}x")
+        if (
+            args.mapping
+            or args.settings
+            or (not args.no_sidecar and sidecar_path(args.replay).is_file())
+        ):
+            from jerboa_lab.cli._common import load_log
+
+            tel = load_log(args, args.replay, require=False, progress=False)
+        else:
+            tel, _rec = load_recording_telemetry(
+                args.replay, None if args.profile is None else profile
+            )
+        # a replay waits for its first browser, so a short file is not over before the page
+        # has loaded; Foxglove clients do not count as browsers: with --foxglove it plays now
+        start = (
+            "paused" if args.paused else "now" if getattr(args, "foxglove", False) else "connect"
+        )
+        feed = ReplayFeed(
+            tel, speed=args.speed, label=str(args.replay), loop=args.loop, start=start
+        )
+        how = {"paused": "press Play", "now": "playing", "connect": "starts with the first browser"}
+        extra.append(
+            f"  replay:                {args.replay} at {args.speed:g}x"
+            f"{' (loop)' if args.loop else ''}, {how[start]}"
+        )
     else:
         from jerboa_lab.model.telemetry import Telemetry
         from jerboa_lab.webui.replay import ReplayFeed
@@ -142,9 +180,11 @@ def run(args: argparse.Namespace) -> int:
             port=args.port,
             token=args.token,
             compare_paths=args.compare,
+            compare_only=not (args.can or args.replay),
             simulator=simbridge.run_simulation,
             predictor=simbridge.predict_stride,
             full_model=simbridge.full_model_for_table,
+            **layouts,
         ).start()
         fox = start_foxglove(args, profile, feed)
         session.announce(sys.stdout, [*extra, *fox[2]])

@@ -44,6 +44,26 @@ def add_server_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--token", help="control token to use instead of a fresh random one (keep it secret)"
     )
+    p.add_argument(
+        "--layout",
+        metavar="FILE.json",
+        help="open the Plots tab with this saved layout (checked before the server starts)",
+    )
+    p.add_argument(
+        "--layouts",
+        metavar="DIR",
+        help="folder where the Plots tab saves and lists layouts "
+        "(default: ~/.config/jerboa-lab/layouts)",
+    )
+
+
+def layout_options(args: argparse.Namespace) -> dict:
+    """``layouts_dir`` and ``layout`` of a DashboardSession from --layouts / --layout (a bad
+    layout file is a LayoutError naming the file, the key and the problem: exit 1)."""
+    from jerboa_lab.webui.layouts import load_layout
+
+    layout = load_layout(args.layout) if getattr(args, "layout", None) else None
+    return {"layouts_dir": getattr(args, "layouts", None), "layout": layout}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -91,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise ConfigError(str(e)) from None
     profile = load_profile(args.profile)
+    layouts = layout_options(args)
     # Everything runs in this process: hand the GIL round more often, so the 10 Hz lab heartbeat
     # thread is not held up behind the simulator's loop on a busy machine.
     sys.setswitchinterval(0.001)
@@ -104,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
         )
         refuse_existing(record, args.force)  # a recording is irreplaceable (docs/cli.md)
     from jerboa_lab.cli._foxglove import start_foxglove, stop_foxglove
+    from jerboa_lab.webui.server import check_address
+
+    check_address(args.host, args.port)  # before the recording exists: a refusal leaves no file
 
     session = None
     src = None
@@ -125,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
             port=args.port,
             token=args.token,
             label="Jerboa Lab demo",
+            **layouts,
             simulator=simbridge.run_simulation,
             predictor=simbridge.predict_stride,
             full_model=simbridge.full_model_for_table,
@@ -140,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
             session.arm_locally()
         extra = [
             f"  simulated robot:       {body.label} body on {channel}"
-            + ("" if args.no_arm else " (armed by the demo)"),
+            + ("" if args.no_arm or not session.control.can_arm else " (armed by the demo)"),
             f"  recording:             {record}" if record else "  recording:             off",
             *fox[2],
         ]

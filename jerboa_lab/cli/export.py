@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 
 HELP = "export a log to a Rerun recording (.rrd)"
 DESCRIPTION = """\
@@ -29,15 +30,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--events", choices=("kinematic", "robot"), default="kinematic")
     p.add_argument("--profile", metavar="PROFILE", help="robot profile name or TOML")
+    add_log_inputs(p)
     p.add_argument("-f", "--force", action="store_true", help="replace OUT.rrd if it exists")
     add_no_progress(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    import jerboa_lab
     from jerboa_lab.analysis.rerun_export import export_rrd
     from jerboa_lab.analysis.strides import analyze
-    from jerboa_lab.cli._common import Stages, refuse_existing
+    from jerboa_lab.cli._common import Stages, describe_body_parameters, load_log, refuse_existing
     from jerboa_lab.errors import ConfigError
 
     if not args.rrd.lower().endswith(".rrd"):
@@ -48,10 +49,18 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.no_progress
     with Stages(["reading", "strides", "writing"], "export", progress) as st:
         with st.step("reading"):
-            tel = jerboa_lab.load(args.log, profile=args.profile, progress=progress)
+            tel = load_log(args, args.log, progress=progress)
         with st.step("strides"):
             a = analyze(tel, args.profile, events=args.events, file=str(args.log))
         with st.step("writing"):
             out = export_rrd(a, args.rrd, draw_hz=args.draw_hz)
     print(f"{args.log}: {len(a.table)} strides, {tel.duration_s:.1f} s -> {out}")
+    bp = describe_body_parameters(tel.meta.extra.get("body_parameters") or {})
+    if bp:
+        print(f"  body parameters {bp}")
+    if not len(a.table):
+        from jerboa_lab.analysis.batch import no_strides_reason
+
+        why = no_strides_reason(tel, len(a.events))
+        print(f"jerboa-lab: {args.log}: warning: 0 strides: {why}", file=sys.stderr)
     return 0

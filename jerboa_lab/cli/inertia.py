@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 
 HELP = "estimate the inertia ratio i_b/i_t from a hanging-at-CoM tail-swing log"
 DESCRIPTION = """\
@@ -30,26 +30,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", type=float, default=0.0, help="window start, s from log start")
     p.add_argument("--stop", type=float, default=float("inf"), help="window end, s")
     p.add_argument("--profile", default=None, help="profile TOML path or built-in name")
+    add_log_inputs(p)
     add_no_progress(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    import jerboa_lab
     from jerboa_lab.analysis.inertia import check_hanging_test, inertia_ratio_from_telemetry
-    from jerboa_lab.cli._common import Stages
+    from jerboa_lab.cli._common import Stages, load_log, log_profile
     from jerboa_lab.errors import PreconditionError
-    from jerboa_lab.model.profile import load_profile
 
     with Stages(["reading", "estimating"], "inertia", not args.no_progress) as st:
         with st.step("reading"):
-            tel = jerboa_lab.load(args.log, profile=args.profile, progress=not args.no_progress)
+            tel = load_log(args, args.log, require=("phi1_rad", "phi2_rad"))
         with st.step("estimating"):
             ratio, props = inertia_ratio_from_telemetry(tel, args.start, args.stop)
     try:
         check_hanging_test(ratio, props)
     except PreconditionError as e:
         raise PreconditionError(f"{args.log}: {e}", e.figure, e.value, e.limit) from None
-    prof = load_profile(args.profile)
+    prof = log_profile(args, args.log)
     print(f"i_b/i_t = {ratio:.4f}   (profile {prof.name}: {prof.robot.inertia_ratio:g})")
     print(
         f"a1 stillness = {props['stillness']:.3f}   tail swing rms = {props['phi2_rms_rad']:.3f} rad   samples = {props['n']}"

@@ -9,14 +9,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 
 HELP = "summarise a log: duration, channels, per-ID counts, rates, drops"
 DESCRIPTION = """\
 Summarise a log file without converting it: duration and time span, CAN channels (or MCAP
 topics), per-ID frame counts, measured and nominal rates, timing jitter, frames dropped (from each
-message's rolling counter), unknown IDs and frames with the wrong length, bus load, and whether
-the file was truncated (a recorder that died) and how much was recovered.
+message's rolling counter), unknown IDs (the ten most frequent with their counts) and frames
+with the wrong length, bus load, and whether the file was truncated (a recorder that died) and
+how much was recovered. A log with no frame of the profile's messages says so, with the
+messages the profile expects (info still exits 0: it describes any log).
 
 Reads MCAP (.mcap) and CAN logs: candump -L (.log), Vector (.asc, .blf), PCAN (.trc),
 python-can CSV (.csv), and gzip'd text logs (.log.gz, .asc.gz ...).
@@ -37,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--bitrate", type=int, help="bus bitrate in bit/s for the load figure (default: profile's)"
     )
-    p.add_argument("--mapping", help="mapping file for MCAPs that carry decoded signals")
+    add_log_inputs(p, body=False)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument(
         "--strict",
@@ -96,6 +98,16 @@ def summarise(
         "metadata": {k: str(v) for k, v in info.metadata.items()},
         "stats": stats,
     }
+    from jerboa_lab.ingest.coverage import TOP_IDS, expected_messages
+
+    unknown = sorted(stats.unknown_ids.items(), key=lambda kv: (-kv[1], kv[0]))
+    out["unknown_ids_top"] = [{"id": f"0x{a:03X}", "frames": n} for a, n in unknown[:TOP_IDS]]
+    out["unknown_ids_more"] = max(len(unknown) - TOP_IDS, 0)
+    out["matches_profile"] = (
+        bool(stats.decodable_frames) or getattr(info.raw, "telemetry", None) is not None
+    )
+    if not out["matches_profile"]:
+        out["profile_expects"] = [f"{n} 0x{a:03X}" for n, a in expected_messages(prof)]
     if info.channel_index is not None and len(info.channels) > 1:
         import numpy as np
 
@@ -161,6 +173,18 @@ def run(args: argparse.Namespace) -> int:
         f"wrong DLC {sum(st.wrong_dlc.values())}, error frames {st.error_frames}, "
         f"remote {st.remote_frames})"
     )
+    if s["unknown_ids_top"]:
+        more = s["unknown_ids_more"]
+        top = ", ".join(f"{u['id']} {u['frames']}" for u in s["unknown_ids_top"])
+        print(f"unknown IDs {top}" + (f" and {more} more" if more else ""))
+    if not s["matches_profile"] and st.frames:
+        exp = s["profile_expects"]
+        print(
+            f"warning     no frame matches the profile {s['profile']}: it expects "
+            + ", ".join(exp[:10])
+            + (f" and {len(exp) - 10} more" if len(exp) > 10 else "")
+            + " (is this the robot's bus and profile?)"
+        )
     print(
         f"bus load    {st.bus_load_pct:.1f} % without stuffing, {st.bus_load_max_pct:.1f} % with "
         f"worst-case stuffing, at {st.bitrate_bps / 1e3:g} kbit/s ({st.frames_per_s:.0f} frames/s)"

@@ -15,7 +15,8 @@ Record every frame of a live CAN bus, with its receive timestamp, to an MCAP fil
 of at most 1 s, so a crash loses at most the last second). The file also holds what it takes to
 decode it years later: the profile's DBC and calibration as attachments, and session metadata
 (profile name and hash, the body configuration and tail mass you declare, your notes, the tool
-version). GainSet, GainAck, Arm and EStop frames are also written as readable events.
+version). The profile's gain set/ack, arm and e-stop frames (the Jerboa's GainSet, GainAck,
+Arm and EStop) are also written as readable events.
 
 Stop with Ctrl-C (or --duration); the status line shows frames received, drops seen in the
 robot's rolling counters, receive-buffer overflow (should stay 0), bus load and file size.

@@ -6,27 +6,31 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 
 HELP = "composition figure, return maps and stride summary -> html/pdf/png"
 DESCRIPTION = """\
 Analyse one or more logs and write the paper-style report:
 
-  - the composition figure: one column per template (vertical phase plane, leg angle, pitch a1,
-    shape a2), one row per group, mean +- std of the valid strides aligned at touchdown, stance
-    shaded, and each 1-DOF template's prediction in black (the vertical limit cycle offset by the
-    static sag g/omega^2, the fore-aft sweep, the HIR attitude system);
+  - the composition figure: one row per body (or group), one column per template (vertical phase
+    plane, leg angle, pitch a1, shape a2), mean +- std of the valid strides aligned at touchdown
+    (drawn only where at least N strides contribute, N printed in each row's label; --min-strides),
+    stance shaded, and each 1-DOF template's prediction dashed black (the vertical limit cycle
+    with the static sag g/omega^2, the fore-aft sweep, the HIR attitude system);
   - the return maps x[n+1] vs x[n] for kappa, w, pitch, shape, speed and apex height with the
     fitted map, bootstrap intervals and a verdict (stable / unstable / inconclusive /
     not enough strides), next to the templates' predicted eigenvalues;
-  - the stride summary table per group.
+  - the stride summary table per group (mean +- std in display units: ms, mm, g·m²·rad).
 
+Every figure uses one colour per body and one legend, and the same unit for the same quantity.
 .html embeds everything in one file; .pdf has one page per figure plus the tables; .png is the
 composition figure alone (200 dpi).
 
 Each input that fails, holds no frame of the profile, gives no strides or is damaged is named on
 stderr and on the report page; the report is built from the rest and the exit code is 2
-(partial). An existing OUT is replaced only with --force (docs/cli.md).
+(partial). An existing OUT is replaced only with --force (docs/cli.md). --set KEY=VALUE and a
+sidecar LOG.jerboa.toml give body parameters a log lacks (see strides --help); the report lists
+them with the input.
 
 examples:
   jerboa-lab report run.mcap -o report.html
@@ -59,9 +63,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="average the last N valid strides per group",
     )
+    p.add_argument(
+        "--min-strides",
+        type=int,
+        default=None,
+        metavar="N",
+        help="draw a mean only where at least N strides contribute (default half of each group)",
+    )
     p.add_argument("--events", choices=("kinematic", "robot"), default="kinematic")
     p.add_argument("--fit-leg", action="store_true", help="fit the leg's omega, damping per file")
     p.add_argument("--profile", metavar="PROFILE", help="robot profile name or TOML")
+    add_log_inputs(p)
     p.add_argument(
         "--jobs", "-j", type=int, default=None, metavar="N", help="processes (default all cores)"
     )
@@ -86,9 +98,18 @@ def run(args: argparse.Namespace) -> int:
     from jerboa_lab.analysis.batch import StrideJob, concat_results, expand_inputs, run_pool
     from jerboa_lab.analysis.report import write_report
     from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
-    from jerboa_lab.cli._common import Stages, batch_exit, name_inputs, refuse_existing
+    from jerboa_lab.cli._common import (
+        Stages,
+        batch_exit,
+        describe_body_parameters,
+        job_inputs,
+        name_inputs,
+        refuse_existing,
+    )
     from jerboa_lab.errors import ConfigError
 
+    if args.min_strides is not None and args.min_strides < 1:
+        raise ConfigError(f"--min-strides must be at least 1, got {args.min_strides}")
     paths = expand_inputs(args.logs, exclude=[args.output])
     if not paths:
         raise ConfigError("no log files found in " + " ".join(args.logs))
@@ -96,8 +117,9 @@ def run(args: argparse.Namespace) -> int:
     t_max = 1.0
     n = args.samples if args.align == "phase" else int(round(t_max / 0.002)) + 1
     job = StrideJob(
-        args.profile, args.events, args.fit_leg, args.align, n, t_max, strict=args.strict
-    )
+        args.profile, args.events, args.fit_leg, args.align, n, t_max, strict=args.strict,
+        **job_inputs(args),
+    )  # fmt: skip
     results = run_pool(paths, job, jobs=args.jobs, progress=not args.no_progress)
     notes = name_inputs(results, args)
     ok = [r for r in results if r.table is not None and len(r.table)]
@@ -145,12 +167,19 @@ def run(args: argparse.Namespace) -> int:
                 profile=args.profile,
                 group_by=args.group_by,
                 title=args.title,
-                sources=[str(r.path) for r in ok],
+                sources=[_source(r, describe_body_parameters) for r in ok],
                 notes=notes,
+                min_strides=args.min_strides,
             )
     print(f"{len(ok)} file(s), {len(table)} strides ({int(table['valid'].sum())} valid) -> {out}")
     print(format_verdicts(maps))
     return batch_exit(results)
+
+
+def _source(r: Any, describe: Any) -> str:
+    """An input as the report lists it: its path, and the body parameters given for it."""
+    bp = describe(r.body_parameters)
+    return f"{r.path} (body parameters: {bp})" if bp else str(r.path)
 
 
 def _write_atomic(writer: Any, out: Path, *a: Any, **kw: Any) -> Path:

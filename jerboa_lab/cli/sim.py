@@ -37,6 +37,7 @@ Two ways to run it:
     jerboa-lab sim --body point-mass --duration 30 --gain xdot_star=-0.2 --noise 2 -o back.mcap
     jerboa-lab sim --body vertical --duration 20 --drop-fraction 0.01 -o drops.log
     jerboa-lab sim --body planar --com-offset 0.017 --duration 30 -o aft.blf   # CoM 3 mm aft
+    jerboa-lab sim --body point-mass --duration 3 --leap-at 2.1 -o leap.mcap   # one-shot leap
   The file holds the robot's frames, timestamped as a bus recorder would see them, and, kept
   apart from them, the ground truth: body, parameters, gains and seed, true touchdown/liftoff
   times, the true state at every tick and the true per-stride w, kappa and a in the stride-table
@@ -49,6 +50,12 @@ Two ways to run it:
             (strides) and FILE.truth_state.parquet (true state per tick).
   An existing FILE (or sidecar) is replaced only with --force. The writing is library code,
   jerboa_lab.sim2d.tofile (simulate_to_file, load_ground_truth).
+
+  --leap-at T schedules the paper's one-shot leap: at T the robot receives GainSet leap = RAD
+  (--leap, clamped to the profile's bounds as any GainSet), adds it to the next touchdown angle
+  in the direction of motion, then spends it (back to 0, with a GainReport): one stride lands
+  steeper, trading forward speed for a higher apex. Send it mid-stance so the hip has the whole
+  flight to reach the larger angle (docs/sim2d.md).
 
   a still robot to calibrate from:
     jerboa-lab sim --still --duration 3 -o still.mcap
@@ -76,6 +83,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="NAME=VALUE",
         help="controller gain at start, repeatable (k_t, k_p, xdot_star, k, k_g, eps, t_s, leap)",
+    )
+    g.add_argument(
+        "--leap-at",
+        action="append",
+        type=float,
+        default=[],
+        metavar="T",
+        help="file runs: at T s send the one-shot leap (GainSet leap = --leap); the firmware adds "
+        "it to the next touchdown angle and resets it to 0 there (repeatable)",
+    )
+    g.add_argument(
+        "--leap",
+        type=float,
+        default=None,
+        metavar="RAD",
+        help="extra touchdown angle of each --leap-at, rad (default the profile's bound, 0.05)",
     )
     g.add_argument("--seed", type=int, default=0, help="random seed (start state, noise, drops)")
     g.add_argument("--tail-mass", type=float, default=None, metavar="KG", help="tail mass (kg)")
@@ -205,6 +228,37 @@ def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def parse_leap(args: argparse.Namespace, profile: Any) -> tuple[tuple[float, ...], float]:
+    """--leap-at / --leap -> (times in s, leap angle in rad), checked: finite times >= 0 (and
+    inside --duration when given), an angle clamped to the profile's bounds with a warning."""
+    from jerboa_lab.errors import ConfigError
+
+    times = tuple(float(t) for t in getattr(args, "leap_at", []) or [])
+    spec = profile.gains["leap"]
+    rad = getattr(args, "leap", None)
+    if rad is not None and not times:
+        raise ConfigError("--leap RAD sets the angle of --leap-at: give --leap-at T too")
+    for t in times:
+        if not (math.isfinite(t) and t >= 0):
+            raise ConfigError(f"--leap-at must be a time >= 0 in seconds, got {t}")
+        if args.duration is not None and t >= args.duration:
+            raise ConfigError(
+                f"--leap-at {t:g}: after the end of the run (--duration {args.duration:g})"
+            )
+    if rad is None:
+        rad = spec.max if spec.max > 0 else spec.default
+    if not math.isfinite(rad) or rad <= 0:
+        raise ConfigError(f"--leap must be a positive angle in rad, got {rad}")
+    clamped, was = spec.clamp(float(rad))
+    if was:
+        print(
+            f"jerboa-lab: warning: --leap {rad:g} outside [{spec.min:g}, {spec.max:g}] "
+            f"{spec.unit}; clamped to {clamped:g} as the controller would",
+            file=sys.stderr,
+        )
+    return tuple(sorted(times)), float(clamped)
+
+
 def bus_options(args: argparse.Namespace) -> Any:
     from jerboa_lab.errors import ConfigError
     from jerboa_lab.sim2d.canbus import BusOptions, SensorNoise
@@ -231,6 +285,15 @@ def run(args: argparse.Namespace) -> int:
     options = bus_options(args)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError(f"--duration must be a positive number of seconds, got {args.duration}")
+    leap_at, leap_rad = parse_leap(args, profile)
+    if leap_at and not args.output:
+        raise ConfigError(
+            "--leap-at schedules the leap in a file run (-o FILE); on a live robot press the "
+            "tuning panel's Leap (next stride) or send GainSet leap"
+        )
+    if args.still and leap_at:
+        raise ConfigError("--leap-at needs a hopping robot; --still leaves it disarmed")
+    args.leap_schedule = (leap_at, leap_rad)
     if args.still and not args.output:
         raise ConfigError("--still writes a file: give -o FILE (.mcap, .log, .asc, .blf)")
     if args.output:
@@ -307,7 +370,13 @@ def run_live(
     print(
         f"jerboa-lab: stopped after {st.ticks * robot.dt:.2f} s: {st.frames_sent} frames sent, "
         f"{st.lab_frames} lab frames handled; {st.late_ticks} ticks over 2 ms late "
-        f"(max lag {st.max_lag_s * 1000:.0f} ms: the machine was busy; the robot catches up)",
+        f"(max lag {st.max_lag_s * 1000:.0f} ms: the machine was busy; the robot catches up)"
+        + (
+            f"; {st.skips} skips ahead ({st.skipped_s:.1f} s): more than "
+            f"{robot.max_lag_s:g} s behind real time"
+            if st.skips
+            else ""
+        ),
         file=sys.stderr,
     )
     return 0
@@ -330,6 +399,7 @@ def run_to_file(
         raise ConfigError(f"-o {out}: folder {out.parent} does not exist")
     for p in truth_paths(out):
         refuse_existing(p, args.force)
+    leap_at, leap_rad = getattr(args, "leap_schedule", None) or parse_leap(args, profile)
     default = STILL_DURATION_S if args.still else DEFAULT_FILE_DURATION_S
     duration = args.duration if args.duration is not None else default
     t0_unix = args.start_time if args.start_time is not None else round(time.time(), 6)
@@ -346,6 +416,8 @@ def run_to_file(
         stop_on_fall=not args.keep_going,
         progress=not args.no_progress,
         still=args.still,
+        leap_at=leap_at,
+        leap_rad=leap_rad,
     )
     fell = sim_file["fell_at_s"]
     print(
@@ -353,6 +425,11 @@ def run_to_file(
         + (" lying still (disarmed), " if args.still else ", ")
         + f"{sim_file['frames']} frames"
         + ("" if args.still else f", {sim_file['strides']} strides")
+        + (
+            f"; leap {leap_rad:g} rad at {', '.join(f'{t:g}' for t in leap_at)} s"
+            if leap_at
+            else ""
+        )
         + (f"; fell at {fell:.2f} s" if fell is not None and not args.still else "")
         + f" ({sim_file['rtf']:.0f}x real time)",
         file=sys.stderr,

@@ -40,11 +40,11 @@ def run_simulation(req: Any, profile: Profile) -> Any:
     parameters); the telemetry is labelled with it for the Compare tab.
     """
     from jerboa_lab.model.convert import frames_to_telemetry
-    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock
+    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock, simulated_body
     from jerboa_lab.sim2d.headless import simulate
 
     run = simulate(
-        profile,
+        simulated_body(profile),  # any profile: its frames are made through it below
         req.body,
         n_strides=int(req.n_strides),
         gains=dict(req.gains),

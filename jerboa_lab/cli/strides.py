@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from jerboa_lab.cli._common import add_no_progress
+from jerboa_lab.cli._common import add_log_inputs, add_no_progress
 
 HELP = "batch stride analysis of many logs -> stride table (csv/parquet)"
 DESCRIPTION = """\
@@ -23,9 +23,16 @@ stride-to-stride return map is stable, from the valid strides, beside the templa
 predictions and (--full-model) the simulated robot's own; the table's first line names the
 event source used.
 
-Each input that fails, holds no frame of the profile, gives no strides or is damaged is named
-on stderr (and in the output's metadata); the table is built from the rest and the exit code is
-2 (partial). An existing output is replaced only with --force (docs/cli.md).
+Each input that fails, holds no frame of the profile (the message lists its ten most frequent
+IDs and the messages the profile expects), lacks a quantity the strides need, gives no strides
+(and why: not hopping, no touchdown found) or is damaged is named on stderr (and in the
+output's metadata); the table is built from the rest and the exit code is 2 (partial); 1 when
+no input gives a stride. An existing output is replaced only with --force (docs/cli.md).
+
+A log without session metadata (candump, ASC, BLF) lacks the body parameters an MCAP declares:
+give them with --set robot.com_offset_m=[FWD,UP] or --set session.tail_mass_kg=KG (repeatable),
+or in a sidecar file LOG.jerboa.toml beside the log (run.log -> run.log.jerboa.toml, tables
+[robot] / [session]); what was used is printed and kept in the Parquet metadata.
 
 A folder OUT is a partitioned Parquet dataset with one partition per input, keyed by its name
 and content hash (file=run.mcap-<sha256[:12]>), so day1/run.mcap and day2/run.mcap never
@@ -43,6 +50,7 @@ examples:
   jerboa-lab strides logs/ -o dataset/                 # partitioned Parquet (one folder per file)
   jerboa-lab strides day2/ -o dataset/                 # add day 2's files to the dataset
   jerboa-lab strides run.mcap --fit-leg -o strides.csv # fit the leg's omega, damping first
+  jerboa-lab strides run.log --set 'robot.com_offset_m=[0.004,0.01]' -o strides.csv
   jerboa-lab strides archive/ --dask tcp://127.0.0.1:8786 -o dataset/
   duckdb -c "select body, avg(kappa) from read_parquet('dataset/**/*.parquet',
              hive_partitioning = true) where valid group by body"
@@ -70,6 +78,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--profile", metavar="PROFILE", help="robot profile name or TOML (default jerboa-boom-v1)"
     )
+    add_log_inputs(p)
     p.add_argument(
         "--dask",
         metavar="ADDRESS",
@@ -110,6 +119,11 @@ def _summary(results: list[Any], df: Any, out: Any) -> None:
     if len(df) and "near_singular" in df and df["near_singular"].astype(bool).any():
         n_sing = int(df["near_singular"].astype(bool).sum())
         print(f"  {n_sing} strides near the singular line of h_w (column near_singular)")
+    from jerboa_lab.cli._common import describe_body_parameters
+
+    for r in results:
+        if r.body_parameters:
+            print(f"  {r.path}: body parameters {describe_body_parameters(r.body_parameters)}")
     for r in ok:
         if r.leg_fit:
             lf = r.leg_fit
@@ -139,11 +153,15 @@ def _finish(args: argparse.Namespace, results: list[Any], executor: Any) -> int:
         from jerboa_lab.analysis.returnmaps import submit_predictions
 
         pending = submit_predictions(df, executor)
-    if args.output and _is_dataset(args.output):
-        _say_dataset(write_dataset(args.output, results, clean=args.clean))
-    elif args.output:
-        write_table(df, args.output, results)
-    _summary(results, df, args.output)
+    out = args.output
+    if out and _is_dataset(out):
+        _say_dataset(write_dataset(out, results, clean=args.clean))
+    elif out and not len(df):  # no input gave a stride: no empty table that looks like a result
+        print(f"jerboa-lab: no strides in any input: {out} not written", file=sys.stderr)
+        out = None
+    elif out:
+        write_table(df, out, results)
+    _summary(results, df, out)
     if verdicts:
         from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
 
@@ -214,6 +232,7 @@ def _check_output(args: argparse.Namespace, paths: list[Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jerboa_lab.analysis.batch import StrideJob, expand_inputs, open_pool, run_dask, run_pool
+    from jerboa_lab.cli._common import job_inputs
     from jerboa_lab.errors import ConfigError
 
     paths = expand_inputs(args.logs, exclude=[args.output] if args.output else [])
@@ -229,6 +248,7 @@ def run(args: argparse.Namespace) -> int:
         fit_leg=args.fit_leg,
         csv_rows=csv_rows,
         strict=args.strict,
+        **job_inputs(args),
     )
     progress = not args.no_progress
     if args.dask:

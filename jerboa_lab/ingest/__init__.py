@@ -19,6 +19,7 @@ Live use (see :class:`jerboa_lab.ingest.livebus.LiveBusSource`)::
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -201,31 +202,60 @@ def load(
     mapping: Any = None,
     progress: bool = False,
     strict: bool = False,
+    settings: Mapping[str, Any] | None = None,
+    sidecar: bool = True,
+    require: bool | str | Iterable[str] = "frames",
 ) -> Telemetry:
     """The telemetry table of a log: MCAP (ours, ROS 2 CAN frames, or mapped signals) or a CAN log.
 
     ``profile``: a profile name/path/object; default: the profile the recording carries, else
-    ``jerboa-boom-v1``. ``mapping``: a mapping file for MCAPs that carry decoded signals.
-    ``strict``: a damaged or cut CAN-log line raises instead of being skipped and reported.
+    ``jerboa-boom-v1``. ``mapping``: a mapping file for MCAPs that carry decoded signals; an
+    MCAP with both CAN frame channels and mapped topics gives one table (frames through the
+    profile, the mapped columns from their topics). ``strict``: a damaged or cut CAN-log line
+    raises instead of being skipped and reported.
+
+    ``settings`` (dotted keys -> values, ``--set``) and the log's sidecar file
+    ``<log>.jerboa.toml`` (``sidecar=False`` ignores it) supply body parameters a log's metadata
+    lacks (:mod:`jerboa_lab.ingest.bodyparams`); what was applied is in
+    ``meta.extra["body_parameters"]`` and profile keys also in ``meta.extra["profile_overrides"]``
+    (the stride analysis applies them to its profile).
+
+    ``require``: ``"frames"`` (default) raises :class:`~jerboa_lab.errors.NoMatchingFramesError`
+    when no frame matches the profile (never an empty table) and notes a quantity the analysis
+    needs that never arrived in ``meta.extra["missing_quantities"]`` (``columns``,
+    ``message``); ``True`` also raises :class:`~jerboa_lab.errors.MissingQuantityError` for it
+    (what the analysis commands use; :func:`jerboa_lab.ingest.coverage.check_telemetry`); a
+    list of column names checks those quantities only (``("phi1_rad", "phi2_rad")`` for the
+    hanging test); ``False`` checks nothing.
     """
+    from jerboa_lab.ingest.bodyparams import apply_session, body_parameters
     from jerboa_lab.model.convert import frames_to_telemetry
     from jerboa_lab.model.profile import load_profile
 
     path = Path(path)
+    params = body_parameters(path, settings, sidecar=sidecar) if path.exists() else {}
+    overrides = params.get("profile") or None
     frames, info = read_frames(
         path, profile=profile, progress=progress, mapping=mapping, strict=strict
     )
     tel = getattr(info.raw, "telemetry", None) if info.format == "mcap" else None
-    prof = load_profile(profile) if profile is not None else (info.profile or load_profile())
-    if tel is None:
+    base = profile if profile is not None else info.profile
+    if base is None and tel is not None:
+        base = getattr(info.raw, "profile", None)
+    prof = load_profile(base, overrides=overrides)
+    if tel is None or len(frames):
         if not len(frames) and info.format == "mcap":
             hint = "" if mapping else " (an MCAP of decoded signals needs --mapping FILE)"
             raise InputFormatError(f"{path}: no CAN frames found{hint}")
+        mapped = tel
         split = prof.codec.split(frames)
         del frames
-        _release_frames(info.raw)  # the reader's result holds the batch too: free it before converting
+        # the reader's result holds the batch too: free it before converting
+        _release_frames(info.raw)
         tel = frames_to_telemetry(split, prof, source=str(path), rate_hz=rate_hz)
         del split
+        if mapped is not None:
+            _merge_mapped(tel, getattr(info.raw, "signals", {}), mapped, prof)
     extra = tel.meta.extra
     extra.setdefault("format", info.format)
     rec = getattr(info.raw, "recording", None) or info.raw
@@ -236,12 +266,86 @@ def load(
         extra["truncated"] = True
     if info.problems:
         extra.setdefault("problems", list(info.problems))
-    if info.metadata:
-        extra.setdefault("recording_metadata", {k: str(v) for k, v in info.metadata.items()})
+    metadata = {k: str(v) for k, v in info.metadata.items()}
+    if params:
+        replaced = apply_session(metadata, params)
+        extra["body_parameters"] = {
+            "set": dict(params["given"]),
+            "from": params["from"],
+            "replaced_metadata": replaced,
+        }
+        if overrides:
+            extra["profile_overrides"] = dict(overrides)
+    if metadata:
+        extra.setdefault("recording_metadata", metadata)
     if info.channels:
         extra.setdefault("channels", list(info.channels))
     _seed_gains_at_start(tel, info.metadata, prof)
+    if require:
+        from jerboa_lab.ingest.coverage import check_telemetry
+
+        if require == "frames":
+            from jerboa_lab.errors import MissingQuantityError
+
+            try:
+                check_telemetry(tel, prof, str(path))
+            except MissingQuantityError as e:
+                extra["missing_quantities"] = {"columns": list(e.missing), "message": str(e)}
+        elif require is True:
+            check_telemetry(tel, prof, str(path))
+        else:
+            check_telemetry(tel, prof, str(path), need=tuple(require))
     return tel
+
+
+def _merge_mapped(tel: Telemetry, signals: Mapping[str, Any], mapped: Telemetry, prof: Any) -> None:
+    """The mapped topics' columns onto the frames' grid (one MCAP holding both): each mapped
+    column (and the velocity differentiated from it) replaces the frames' one, and ``valid``
+    needs the frames' groups that still feed the analysis plus the mapped columns."""
+    import numpy as np
+
+    from jerboa_lab.ingest.coverage import ANALYSIS_QUANTITIES
+    from jerboa_lab.model.convert import signals_to_telemetry
+    from jerboa_lab.model.telemetry import empty_column
+
+    n = len(tel)
+    if not n or not signals:
+        return
+    m = signals_to_telemetry(
+        signals, prof, source=tel.meta.source, t0_unix=tel.meta.t0_unix, rate_hz=tel.meta.rate_hz
+    )
+    derived = {"x_m": "xdot_mps", "z_m": "zdot_mps", "phi1_rad": "phi1dot_radps"}
+    cols = set(signals) | {d for s, d in derived.items() if s in signals and d not in signals}
+    k = min(n, len(m))
+    c = tel.columns
+    for name in sorted(cols):
+        col = empty_column(name, n)
+        col[:k] = m.columns[name][:k]
+        c[name] = col
+
+    def fin(name: str) -> np.ndarray:
+        return np.isfinite(np.asarray(c[name], np.float64))
+
+    boom = ("x_m", "z_m", "phi1_rad")
+    vb = np.asarray(c["valid_boom"], bool)
+    if any(b in signals for b in boom):
+        vb = np.logical_and.reduce([fin(b) if b in signals else vb for b in boom])
+    c["valid_boom"] = vb
+    motors = [
+        np.asarray(v, bool)
+        for name, v in c.items()
+        if name.startswith("valid_") and name != "valid_boom"
+    ]
+    both = "theta1_rad" in signals and "phi2_rad" in signals
+    ok = vb & (np.logical_and.reduce(motors) if motors and not both else True)
+    for q in ANALYSIS_QUANTITIES:
+        ok = ok & fin(q)
+    c["valid"] = ok
+    for name, count in m.meta.frame_counts.items():
+        tel.meta.frame_counts[name] = count
+    tel.meta.extra["mapping"] = mapped.meta.extra.get("mapping")
+    tel.meta.extra["mapped_columns"] = sorted(signals)
+    tel.meta.extra["mixed_with_frames"] = True
 
 
 def _seed_gains_at_start(tel: Telemetry, metadata: dict[str, Any], prof: Any) -> None:

@@ -11,6 +11,12 @@ gap from a 257-frame gap: the number of frames elapsed is the value congruent to
 (:func:`jerboa_lab.model.convert.frames_elapsed`). 0 frames elapsed is a duplicate; a negative
 count is a frame received out of order.
 
+Messages the lab application itself sends (their DBC sender is ``LabApp``: EStop, Arm,
+LabHeartbeat, GainSet) are silent on purpose: the heartbeat only while armed, the e-stop only
+while latched, the others on demand. Their counter resumes where it stopped, so a pause of 25.6 s
+of the 10 Hz heartbeat would read as 256 lost frames; their drops and gaps are not counted
+(``has_counter`` is False for them, and :attr:`IdStats.on_demand` True).
+
 Bus load is the bits on the wire over the elapsed time at the bus bitrate, for classic CAN frames:
 an 11-bit data frame of n bytes is 47 + 8n bits (SOF to the 3-bit interframe space), a 29-bit one
 67 + 8n; worst-case bit stuffing adds one bit per 4 bits of the stuffed region (SOF to CRC:
@@ -34,6 +40,29 @@ from jerboa_lab.model.frames import FrameBatch, FrameFlags
 
 COUNTER_SIGNAL = "counter"
 COUNTER_MODULUS = 256
+LAB_SENDER = "LabApp"  # the DBC node of this application
+
+
+def lab_sent_messages(profile: Any) -> frozenset[str]:
+    """Messages the profile's DBC says the lab application sends, and those its ``[lab]``
+    table names for a role the lab sends (silent on purpose between uses, so their counter gaps
+    are not drops); empty without a loadable DBC."""
+    if profile is None:
+        return frozenset()
+    cached = _LAB_SENT.get(profile.hash)
+    if cached is None:
+        try:
+            lab = getattr(profile, "lab", None)
+            cached = frozenset(
+                m.name for m in profile.db.messages if LAB_SENDER in (m.senders or [])
+            ) | (lab.sent() if lab is not None else frozenset())
+        except Exception:  # a profile without a loadable DBC: count everything
+            cached = frozenset()
+        _LAB_SENT[profile.hash] = cached
+    return cached
+
+
+_LAB_SENT: dict[str, frozenset[str]] = {}
 
 
 # ------------------------------------------------------------------------------------- bit timing
@@ -80,6 +109,7 @@ class IdStats:
     wrong_dlc: int = 0
     extended: bool = False
     has_counter: bool = False
+    on_demand: bool = False  # sent by the lab application, silent on purpose: no drops, gaps
 
     @property
     def label(self) -> str:
@@ -184,6 +214,7 @@ class FrameAccounting:
         self.profile = profile
         codec = profile.codec if profile is not None else None
         self._by_id: Mapping[int, Any] = codec.by_id if codec is not None else {}
+        self._on_demand = lab_sent_messages(profile)
         self.bitrate_bps = int(bitrate_bps or (profile.bus.bitrate_bps if profile else 1_000_000))
         self.gap_threshold_s = float(
             gap_threshold_s or (profile.bus.gap_threshold_s if profile else 0.010)
@@ -259,7 +290,8 @@ class FrameAccounting:
         counter = lay.signals.get(COUNTER_SIGNAL) if lay else None
         if counter is not None and (counter.length != 8 or counter.signed or counter.is_float):
             counter = None
-        s.has_counter = counter is not None and period is not None
+        s.on_demand = lay is not None and lay.name in self._on_demand
+        s.has_counter = counter is not None and period is not None and not s.on_demand
         st = _IdState(stats=s, period_s=period, ref_s=period or 0.0, counter_lay=counter)
         self._ids[key] = st
         return st
@@ -308,6 +340,8 @@ class FrameAccounting:
             if len(readable):
                 st.last_counter = int(readable[-1])
         thr = max(self.gap_threshold_s, 2.5 * st.period_s) if st.period_s else None
+        if s.on_demand:
+            thr = None  # a pause is what these messages do
         if thr is not None:
             s.gaps += int(np.count_nonzero(dt > thr))
             if not s.has_counter:

@@ -16,8 +16,8 @@ The ring holds ``ring_frames`` frames (default 2**20 = 24 MiB, 58 s at 18k frame
 pump stalled for seconds (a garbage-collection pause, a listener doing I/O) loses nothing.
 
 :meth:`LiveBusSource.send` is the one place Jerboa Lab puts frames on a bus; it only sends
-messages whose DBC sender is the lab application (EStop, Arm, LabHeartbeat, GainSet), never a
-motor command.
+messages whose DBC sender is the lab application or that the profile's ``[lab]`` table names for
+a role the lab sends (the Jerboa's EStop, Arm, LabHeartbeat, GainSet), never a motor command.
 
 Spec syntax (docs/can-interfaces.md): ``INTERFACE:CHANNEL[,key=value...]`` for any python-can
 interface, and ``socketcand:HOST:PORT[:CHANNEL]`` for a socketcand server (the simulator's
@@ -626,7 +626,9 @@ class LiveBusSource(Source):
     def send(self, name: str, signals: Mapping[str, float]) -> None:
         """Encode one message of the profile's DBC from physical values and put it on the bus.
 
-        Only messages the DBC says the lab application sends are allowed (SafetyError otherwise).
+        Only messages the DBC says the lab application sends, or that the profile's ``[lab]``
+        table names for a role the lab sends (e-stop, arm, heartbeat, gain set), are allowed
+        (SafetyError otherwise).
         The frame is also recorded (flagged as sent by this host).
         """
         import can
@@ -636,7 +638,8 @@ class LiveBusSource(Source):
         if lay is None:
             raise ConfigError(f"no message {name!r} in the profile's DBC ({self.profile.dbc_path})")
         senders = list(self.profile.db.get_message_by_name(name).senders or [])
-        if LAB_SENDER not in senders:
+        lab = getattr(self.profile, "lab", None)
+        if LAB_SENDER not in senders and name not in (lab.sent() if lab else ()):
             raise SafetyError(
                 f"refusing to send {name}: the DBC says it is sent by {', '.join(senders) or 'nobody'}"
                 f", not by {LAB_SENDER}"

@@ -2,9 +2,11 @@
 
 :class:`Recorder` takes batches from the live source's pump (:meth:`submit` only appends to a
 queue) and writes them with :class:`jerboa_lab.ingest.mcap.RecordingWriter`. Control frames
-that matter when reading an experiment later — GainSet, GainAck, Arm and EStop, whether sent by
-this host or received — are also written as events with their decoded values, so a tuning session
-reads as a list of changes without decoding the raw frames.
+that matter when reading an experiment later — the profile's gain set/ack, arm and e-stop
+messages (``[lab]``; the Jerboa's GainSet, GainAck, Arm and EStop), whether sent by this host or
+received — are also written as events with their decoded values, so a tuning session reads as a
+list of changes without decoding the raw frames. A read-only profile has none: its frames are
+recorded all the same.
 
 Crash safety: the writer thread wakes every ``flush_interval_s`` and closes a chunk that has
 been open for ``chunk_s`` of wall-clock time even when no frame arrives, so a bus that goes
@@ -35,16 +37,30 @@ from jerboa_lab.model.frames import AckStatus, FrameBatch, FrameFlags
 
 log = logging.getLogger(__name__)
 
-EVENT_MESSAGES: tuple[str, ...] = ("GainSet", "GainAck", "Arm", "EStop")
+EVENT_ROLES: dict[str, str] = {
+    "gain_set": "GainSet",
+    "gain_ack": "GainAck",
+    "arm": "Arm",
+    "estop": "EStop",
+}
+"""``[lab]`` role -> the event kind its frames are recorded as. The kinds are the recording
+format's (docs/recording-format.md), whatever the profile names the messages."""
+EVENT_MESSAGES: tuple[str, ...] = tuple(EVENT_ROLES.values())
+"""The control event kinds."""
 
 
 def control_events(frames: FrameBatch, profile: Any) -> list[tuple[float, str, dict[str, Any]]]:
-    """(t, kind, data) for every GainSet/GainAck/Arm/EStop frame, decoded, in time order."""
+    """(t, kind, data) for every gain set/ack, arm and e-stop frame, decoded, in time order.
+
+    The messages are the profile's ``[lab]`` roles (a profile without them has no control
+    events); ``kind`` is the role's event kind (:data:`EVENT_ROLES`)."""
     codec = profile.codec
     out: list[tuple[float, str, dict[str, Any]]] = []
     plain = (frames.flags & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) == 0
-    for name in EVENT_MESSAGES:
-        lay = codec.messages.get(name)
+    lab = profile.lab
+    for role, kind in EVENT_ROLES.items():
+        name = getattr(lab, role)
+        lay = codec.messages.get(name) if name else None
         if lay is None:
             continue
         sel = np.flatnonzero((frames.arb_id == lay.frame_id) & plain & (frames.dlc == lay.length))
@@ -57,12 +73,12 @@ def control_events(frames: FrameBatch, profile: Any) -> list[tuple[float, str, d
             if "param" in data:
                 g = profile.gain_by_id(int(data["param"]))
                 data["gain"] = g.name if g else None
-            if name == "GainAck":
+            if role == "gain_ack":
                 try:
                     data["status_name"] = AckStatus(int(data["status"])).name.lower()
                 except ValueError:
                     data["status_name"] = "unknown"
-            out.append((float(frames.t[i]), name, data))
+            out.append((float(frames.t[i]), kind, data))
     out.sort(key=lambda e: e[0])
     return out
 

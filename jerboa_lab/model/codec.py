@@ -188,7 +188,10 @@ class Codec:
         out = {}
         for k, v in raw.items():
             s = lay.signals[k]
-            out[k] = v if s.is_float else v * s.scale + s.offset
+            # a float signal's DBC factor and offset apply too (as in cantools)
+            out[k] = (
+                v if s.is_float and s.scale == 1.0 and s.offset == 0.0 else v * s.scale + s.offset
+            )
         return out
 
     # --------------------------------------------------------------------------------- encoding
@@ -225,7 +228,7 @@ class Codec:
         s = self.messages[name].signals[signal]
         v = np.asarray(value, dtype=np.float64)
         if s.is_float:
-            return v
+            return v if s.scale == 1.0 and s.offset == 0.0 else (v - s.offset) / s.scale
         r = np.rint((np.nan_to_num(v) - s.offset) / s.scale)
         return np.clip(r, s.raw_min, s.raw_max).astype(np.int64)
 

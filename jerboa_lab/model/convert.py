@@ -3,10 +3,18 @@
 Method (documented in docs/telemetry.md):
 
 1. Frames are grouped by message (``Codec.split``), sorted by receive time, decoded to raw counts.
-2. Modular signals are unwrapped in counts: boom yaw (int24, wraps after 512 turns) and motor
-   positions (int16 of 1e-4 rad, wrap at +-3.2768 rad); ControllerState.stride (uint16).
-3. Calibration (profile): zero offsets and direction signs per encoder/motor; boom geometry
-   z = h_pivot + R sin(elev), x = R cos(elev) yaw; torque from current with K_T or a table.
+   Which message carries which quantity is the profile's bus mapping (``Profile.quantities()``:
+   boom yaw/elevation/pitch, each motor's position/velocity/current/torque/temperature/command,
+   the controller's mode/body/stride/armed/targets/battery/faults); each message is decoded once.
+2. Signals mapped with ``wrap`` are unwrapped: integers in counts at their bit width (the
+   Jerboa's boom yaw int24, motor positions int16, ControllerState.stride uint16), floats at their
+   ``modulus``.
+3. Calibration (profile): unit conversion (rev, deg, counts -> rad...), zero offsets, direction
+   signs and gear ratios per encoder/motor; boom geometry z = h_pivot + R sin(elev),
+   x = R cos(elev) yaw (per frame when yaw and elevation share a message); leg and tail angles
+   composed from their motors (``[joints]``: mean, or half difference for the tail's yaw), joint
+   velocities the motors' own (or, without a velocity signal, the Savitzky-Golay derivative of the
+   angle); joint torque = sum of gear ratio x motor torque, from current with K_T or a table.
 4. Alignment: each group's frames carry their own timestamps. Continuous signals are linearly
    interpolated onto the uniform grid t_k = k / rate (from the first frame) between the two frames of
    that group bracketing t_k; discrete signals (mode, body, stride, armed, faults, targets, gains,
@@ -19,11 +27,15 @@ Method (documented in docs/telemetry.md):
 6. Velocities of boom-derived signals (x, z, phi1) are Savitzky-Golay derivatives (window 11
    samples = 22 ms at 500 Hz, cubic) computed separately on each contiguous valid run: never across
    a gap. Joint velocities are the motors' own measured velocities.
-7. Drops per message from rolling uint8 counters, disambiguated with timestamps (counters alias
-   after 256 periods): n = dc + 256 * round((dt / period - dc) / 256) frames elapsed. n = 0 is a
-   duplicate when the timestamps are within half a period, else a stuck counter
-   (``meta.extra["counter_stuck"]``). When timestamps went backwards (frames re-sorted,
+7. Drops per message from rolling uint8 counters (a signal named ``counter``), disambiguated with
+   timestamps (counters alias after 256 periods): n = dc + 256 * round((dt / period - dc) / 256)
+   frames elapsed. n = 0 is a duplicate when the timestamps are within half a period, else a stuck
+   counter (``meta.extra["counter_stuck"]``). When timestamps went backwards (frames re-sorted,
    ``meta.extra["timestamps_out_of_order"]``), drops are the fewer of time and receive order.
+   A message without a counter loses round(dt / period) - 1 frames per interval. The period is the
+   DBC's cycle time, or the median interval of the message's frames when it has none.
+9. ``valid`` needs the boom's three angles and the positions (and velocities) of the motors the
+   leg and tail angles are composed from.
 8. Frames with NaN/inf timestamps are dropped (``meta.extra["nonfinite_timestamps"]``); NaN/inf
    gain values are never "in force" (``meta.extra["nonfinite_gain_values"]``).
 """
@@ -38,7 +50,14 @@ import numpy as np
 
 from jerboa_lab.model.codec import SplitFrames
 from jerboa_lab.model.frames import FrameBatch, FrameFlags
-from jerboa_lab.model.profile import GAIN_NAMES, MOTORS, Profile, motor_message
+from jerboa_lab.model.profile import (
+    GAIN_NAMES,
+    MOTOR_SIGNALS,
+    MOTORS,
+    REQUIRED_JOINTS,
+    Profile,
+    SignalMap,
+)
 from jerboa_lab.model.rowbuffer import RowBuffer
 from jerboa_lab.model.telemetry import COLUMNS, Telemetry, TelemetryMeta, empty_column
 
@@ -261,6 +280,159 @@ def _gap_list(
     return [(group, float(tf[i] - t0), float(tf[i + 1] - t0)) for i in idx]
 
 
+# ----------------------------------------------------------------------------------- plan
+
+_CONTINUOUS = ("position", "velocity", "current", "torque")
+_VALID_COLUMNS = frozenset(
+    c.name.removeprefix("valid_") for c in COLUMNS if c.name.startswith("valid_")
+)
+_GROUP_OF_CONTROLLER = {
+    "mode": "state",
+    "body": "state",
+    "stride": "state",
+    "armed": "state",
+    "td_angle": "targets",
+    "pump_accel": "targets",
+    "target_speed": "targets",
+    "battery": "health",
+    "faults": "health",
+}
+
+
+@dataclass
+class _Plan:
+    """What one message carries: its quantities, validity groups, and whether all are held."""
+
+    group: str
+    groups: list[str]
+    hold: bool
+    keys: list[tuple[str, SignalMap]]
+    boom_xz: bool = False  # yaw and elevation both here: x and z are computed per frame
+
+
+def _group_of(key: str) -> str:
+    parts = key.split(".")
+    if parts[0] == "boom":
+        return "boom"
+    if parts[0] == "motors":
+        return f"cmd_{parts[1]}" if parts[2] == "command" else parts[1]
+    return _GROUP_OF_CONTROLLER.get(parts[1], "state")
+
+
+def _is_continuous(key: str) -> bool:
+    parts = key.split(".")
+    return parts[0] == "boom" or (parts[0] == "motors" and parts[2] in _CONTINUOUS)
+
+
+def _message_plan(profile: Profile) -> dict[str, _Plan]:
+    """Message name -> :class:`_Plan`, in the order the profile lists its quantities."""
+    cached = profile.__dict__.get("_convert_plan")
+    if cached is not None:
+        return cached
+    out: dict[str, _Plan] = {}
+    for key, sm in profile.quantities().items():
+        g = _group_of(key)
+        p = out.get(sm.message)
+        if p is None:
+            p = out[sm.message] = _Plan(g, [], True, [])
+        if g not in p.groups:
+            p.groups.append(g)
+        p.hold = p.hold and not _is_continuous(key)
+        p.keys.append((key, sm))
+    b = profile.boom
+    if b.yaw is not None and b.elevation is not None and b.yaw.message == b.elevation.message:
+        out[b.yaw.message].boom_xz = True
+    profile.__dict__["_convert_plan"] = out  # a frozen dataclass: cache beside its fields
+    return out
+
+
+def _unwrap_float(v: np.ndarray, period: float, t: np.ndarray, hint: Any) -> np.ndarray:
+    """Unwrap a modular float signal of the given period; a hint as in :func:`unwrap_at`."""
+    out = np.unwrap(np.asarray(v, np.float64), period=period) if len(v) else np.asarray(v, float)
+    if len(out) and hint is not None:
+        t_h, v_h = hint if isinstance(hint, tuple) else (t[0], hint)
+        i = int(np.argmin(np.abs(t - t_h)))
+        if abs(t[i] - t_h) > 1e-6:
+            i = 0
+        out += period * np.round((v_h - out[i]) / period)
+    return out
+
+
+def _quantity(
+    key: str,
+    sm: SignalMap,
+    sl: Any,
+    raw: np.ndarray,
+    tf: np.ndarray,
+    tg: np.ndarray,
+    br: _Bracket,
+    t0: float,
+    hints: Mapping[str, Any],
+    unwrap_last: dict[str, Any],
+    profile: Profile,
+    all_raw: Mapping[str, np.ndarray],
+    meta: TelemetryMeta,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One quantity: (SI values per frame, values on the grid). Continuous quantities are
+    interpolated, the others held; samples in a gap are NaN (or -1 for integers)."""
+    parts = key.split(".")
+    leaf = parts[-1]
+    ref = sm.ref
+    x: Any = raw
+    if sm.wrap:
+        if sl.is_float:
+            x = _unwrap_float(raw, float(sm.modulus or 0.0), tf + t0, hints.get(ref))
+        else:
+            x = unwrap_at(raw, 1 << sl.length, tf + t0, hints.get(ref))
+        if len(x):
+            unwrap_last[ref] = (float(tf[-1] + t0), float(x[-1]))
+    if parts[0] == "controller" and not sm.unit:  # enumerations and counters: integers
+        e = np.asarray(x, np.int64)
+        if leaf in ("mode", "body", "armed"):
+            lo = 0 if sl.minimum is None else sl.minimum
+            hi = 127 if sl.maximum is None else min(sl.maximum, 127)
+            bad = (e < lo) | (e > hi)
+            if bad.any():  # not a value of the enumeration (and may not fit int8): unknown
+                meta.extra.setdefault("out_of_range", {})[ref] = int(np.count_nonzero(bad))
+                e = np.where(bad, -1, e)
+        elif leaf == "faults":
+            e = e & 0xFFFFFFFF if sl.length > 31 else e
+        v = _hold(tf, e, tg, -1, br=br)
+        v[br.invalid] = -1
+        return e, v
+    a = sl.scale * sm.factor
+    b = sl.offset * sm.factor + sm.offset
+    if parts[0] == "boom":
+        zero = getattr(profile.boom, f"{leaf}_zero_rad")
+        f = x * a + b - zero if b else x * a - zero
+        return f, _interp(tf, f, tg, br)
+    if parts[0] == "motors":
+        mc = profile.motors[parts[1]]
+        if leaf == "position":
+            f = (x * a + b - mc.zero_rad if b else x * a - mc.zero_rad) * (
+                mc.direction / mc.gear_ratio
+            )
+            return f, _interp(tf, f, tg, br)
+        if leaf in ("velocity", "current", "torque"):
+            # raw counts may be narrow ints: the sign goes on the float scale (exact either way)
+            k = a * mc.direction / (mc.gear_ratio if leaf == "velocity" else 1.0)
+            f = x * k + b * mc.direction if b else x * k
+            return f, _interp(tf, f, tg, br)
+        if leaf == "command":
+            f = mc.direction * (x * a + b)
+            if mc.command_enable:
+                f = np.where(all_raw[mc.command_enable] == 0, 0.0, f)  # off: no torque
+        else:  # temperature
+            f = x * a + b
+        v = _hold(tf, f, tg, br=br)
+        v[br.invalid] = np.nan
+        return f, v
+    f = x * a + b  # controller targets, battery
+    v = _hold(tf, f, tg, br=br)
+    v[br.invalid] = np.nan
+    return f, v
+
+
 # ----------------------------------------------------------------------------------- main
 
 
@@ -356,8 +528,18 @@ def frames_to_telemetry(
     unwrap_last: dict[str, float] = {}
     lay = codec.messages
 
+    estimated: dict[str, float | None] = {}
+
     def period(name: str) -> float | None:
-        return lay[name].cycle_time_s if name in lay else None
+        """The DBC's cycle time, or (none given) the median interval of the frames received."""
+        p = lay[name].cycle_time_s if name in lay else None
+        if p or name not in frames_by:
+            return p
+        if name not in estimated:
+            tf = frames_by[name][0]
+            med = float(np.median(np.diff(tf))) if len(tf) > 2 else 0.0
+            estimated[name] = med if med > 0 else None
+        return estimated[name]
 
     def thr(name: str) -> float:
         p = period(name)
@@ -384,162 +566,192 @@ def frames_to_telemetry(
             stuck = int(np.count_nonzero(same & ~near))
             if stuck:  # counter did not advance over a period: sender's counter is stuck
                 meta.extra.setdefault("counter_stuck", {})[name] = stuck
+        elif p and len(tf) > 1:  # no counter: frames lost are the periods a gap spans
+            meta.dropped_frames[name] = int(np.clip(np.rint(dtf / p) - 1, 0, None).sum())
         br = _bracket(tf, tg, thr(name), p, hold, dtf)
         meta.interpolated_samples[group] = br.bridged
         meta.gaps.extend(_gap_list(group, tf, thr(name), 0.0, dtf))
         cols[f"valid_{group}"] = br.valid
         return br
 
-    # ---- boom
-    boom_name = "Boom"
-    if boom_name in msgs:
-        tf, raw = msgs[boom_name]
-        br = account(boom_name, "boom", tf, raw)
-        sig = lay[boom_name].signals
-        cal = profile.boom
-        yaw_c = unwrap_at(raw["yaw"], YAW_MODULUS, tf + t0, hints.get("Boom.yaw"))
-        if len(yaw_c):
-            unwrap_last["Boom.yaw"] = (float(tf[-1] + t0), float(yaw_c[-1]))
-        yaw = yaw_c * sig["yaw"].scale - cal.yaw_zero_rad
-        elev = raw["elevation"] * sig["elevation"].scale - cal.elevation_zero_rad
-        pitch = raw["pitch"] * sig["pitch"].scale - cal.pitch_zero_rad
-        x_f = cal.radius_m * np.cos(elev) * yaw
-        z_f = cal.pivot_height_m + cal.radius_m * np.sin(elev)
-        cols["yaw_rad"] = _interp(tf, yaw, tg, br)
-        cols["elevation_rad"] = _interp(tf, elev, tg, br)
-        cols["x_m"] = _interp(tf, x_f, tg, br)
-        cols["z_m"] = _interp(tf, z_f, tg, br)
-        cols["phi1_rad"] = _interp(tf, pitch, tg, br)
-        cols["xdot_mps"] = savgol_runs(cols["x_m"], br.valid, dt)
-        cols["zdot_mps"] = savgol_runs(cols["z_m"], br.valid, dt)
-        cols["phi1dot_radps"] = savgol_runs(cols["phi1_rad"], br.valid, dt)
-
-    # ---- motors
-    joint: dict[str, dict[str, np.ndarray]] = {}
-    for m in MOTORS:
-        name = motor_message("MotorStatus", m)
+    # ---- every message that carries a quantity of the profile, decoded once
+    roles = _message_plan(profile)
+    grid: dict[str, np.ndarray] = {}  # quantity key -> values on the grid
+    valid_of: dict[str, np.ndarray] = {}  # message name -> bracket validity on the grid
+    group_valid: dict[str, list[np.ndarray]] = {}
+    for name, plan in roles.items():
         if name not in msgs:
             continue
         tf, raw = msgs[name]
-        br = account(name, m, tf, raw)
+        br = account(name, plan.group, tf, raw, hold=plan.hold)
+        valid_of[name] = br.valid
+        for g in plan.groups:
+            group_valid.setdefault(g, []).append(br.valid)
         sig = lay[name].signals
-        mc = profile.motors[m]
-        key = f"{name}.position"
-        pos_c = unwrap_at(raw["position"], POS_MODULUS, tf + t0, hints.get(key))
-        if len(pos_c):
-            unwrap_last[key] = (float(tf[-1] + t0), float(pos_c[-1]))
-        pos = mc.direction * (pos_c * sig["position"].scale - mc.zero_rad)
-        # raw counts may be narrow ints: the sign goes on the float scale (exact either way)
-        vel = raw["velocity"] * (mc.direction * sig["velocity"].scale)
-        cur = raw["current"] * (mc.direction * sig["current"].scale)
-        temp = raw["temperature"] * sig["temperature"].scale + sig["temperature"].offset
-        d = {
-            "pos": _interp(tf, pos, tg, br),
-            "vel": _interp(tf, vel, tg, br),
-            "cur": _interp(tf, cur, tg, br),
-        }
+        per_frame: dict[str, np.ndarray] = {}
+        for key, sm in plan.keys:
+            per_frame[key], grid[key] = _quantity(
+                key,
+                sm,
+                sig[sm.signal],
+                raw[sm.signal],
+                tf,
+                tg,
+                br,
+                t0,
+                hints,
+                unwrap_last,
+                profile,
+                raw,
+                meta,
+            )
+        if plan.boom_xz:  # x and z of each frame, then interpolated (not products of them)
+            cal = profile.boom
+            yaw_f, elev_f = per_frame["boom.yaw"], per_frame["boom.elevation"]
+            grid["boom.x"] = _interp(tf, cal.radius_m * np.cos(elev_f) * yaw_f, tg, br)
+            grid["boom.z"] = _interp(tf, cal.pivot_height_m + cal.radius_m * np.sin(elev_f), tg, br)
+    for g, vs in group_valid.items():
+        if g in _VALID_COLUMNS:
+            cols[f"valid_{g}"] = vs[0] if len(vs) == 1 else np.logical_and.reduce(vs)
+
+    # ---- boom: x = R cos(elev) yaw and z = h + R sin(elev), from the angles
+    cal = profile.boom
+    if "boom.yaw" in grid and "boom.elevation" in grid:
+        yaw, elev = grid["boom.yaw"], grid["boom.elevation"]
+        frame_xz = grid.pop("boom.x", None), grid.pop("boom.z", None)
+        if frame_xz[0] is not None:  # yaw and elevation in one message: x, z per frame
+            cols["x_m"], cols["z_m"] = frame_xz
+        else:
+            cols["x_m"] = cal.radius_m * np.cos(elev) * yaw
+            cols["z_m"] = cal.pivot_height_m + cal.radius_m * np.sin(elev)
+        cols["yaw_rad"], cols["elevation_rad"] = yaw, elev
+    if "boom.pitch" in grid:
+        cols["phi1_rad"] = grid["boom.pitch"]
+    boom_msgs = [profile.boom.yaw, profile.boom.elevation, profile.boom.pitch]
+    bv = [valid_of[s.message] for s in boom_msgs if s is not None and s.message in valid_of]
+    boom_valid = np.logical_and.reduce(bv) if len(bv) == 3 else np.zeros(n, bool)
+    if "x_m" in cols:
+        cols["xdot_mps"] = savgol_runs(cols["x_m"], boom_valid, dt)
+        cols["zdot_mps"] = savgol_runs(cols["z_m"], boom_valid, dt)
+    if "phi1_rad" in cols:
+        cols["phi1dot_radps"] = savgol_runs(cols["phi1_rad"], boom_valid, dt)
+
+    # ---- motors: joint-side angle, velocity, current, torque and command per motor
+    joint: dict[str, dict[str, np.ndarray]] = {}
+    mvalid: dict[str, np.ndarray] = {}
+    for m, mc in profile.motors.items():
+        d = {q: grid[f"motors.{m}.{q}"] for q in MOTOR_SIGNALS if f"motors.{m}.{q}" in grid}
         joint[m] = d
-        cols[f"pos_{m}_rad"] = d["pos"]
-        cols[f"vel_{m}_radps"] = d["vel"]
-        cols[f"current_{m}_a"] = d["cur"]
-        tmp = _hold(tf, temp, tg, br=br)
-        tmp[br.invalid] = np.nan
-        cols[f"temp_{m}_c"] = tmp
+        vs = [
+            valid_of[s.message]
+            for q, s in mc.signals.items()
+            if q in ("position", "velocity") and s.message in valid_of
+        ]
+        mvalid[m] = (
+            np.logical_and.reduce(vs)
+            if vs and len(vs) == len([q for q in mc.signals if q in ("position", "velocity")])
+            else np.zeros(n, bool)
+        )
+        if m in MOTORS:
+            for q, col in (
+                ("position", f"pos_{m}_rad"),
+                ("velocity", f"vel_{m}_radps"),
+                ("current", f"current_{m}_a"),
+                ("temperature", f"temp_{m}_c"),
+                ("command", f"tau_cmd_{m}_nm"),
+            ):
+                if q in d:
+                    cols[col] = d[q]
 
-    def pair(a: str, b: str, q: str, op: str) -> np.ndarray:
-        if a not in joint or b not in joint:
-            return np.full(n, np.nan)
-        if op == "mean":
-            return 0.5 * (joint[a][q] + joint[b][q])
-        if op == "halfdiff":
-            return 0.5 * (joint[a][q] - joint[b][q])
-        return profile.torque.torque(joint[a][q]) + profile.torque.torque(joint[b][q])
+    def combine(j: str, q: str) -> np.ndarray | None:
+        jm = profile.joints.get(j)
+        if jm is None or any(q not in joint.get(m, {}) for m in jm.motors):
+            return None
+        a = [joint[m][q] for m in jm.motors]
+        if jm.combine == "halfdiff":
+            return 0.5 * (a[0] - a[1])
+        if len(a) == 1:
+            return a[0]
+        if len(a) == 2:
+            return 0.5 * (a[0] + a[1])
+        return np.sum(a, axis=0) / len(a)
 
-    cols["theta1_rad"] = pair("hip_left", "hip_right", "pos", "mean")
-    cols["theta1dot_radps"] = pair("hip_left", "hip_right", "vel", "mean")
-    cols["phi2_rad"] = pair("tail_a", "tail_b", "pos", "mean")
-    cols["phi2dot_radps"] = pair("tail_a", "tail_b", "vel", "mean")
-    cols["tail_yaw_rad"] = pair("tail_a", "tail_b", "pos", "halfdiff")
-    cols["tau_hip_nm"] = pair("hip_left", "hip_right", "cur", "torque")
-    cols["tau_tail_nm"] = pair("tail_a", "tail_b", "cur", "torque")
+    def joint_valid(j: str) -> np.ndarray:
+        jm = profile.joints.get(j)
+        if jm is None:
+            return np.zeros(n, bool)
+        vs = [mvalid[m] for m in jm.motors]
+        return vs[0] if len(vs) == 1 else np.logical_and.reduce(vs)
 
-    # ---- motor commands (torque in the joint's convention: direction applied)
-    cmd: dict[str, np.ndarray] = {}
-    for m in MOTORS:
-        name = motor_message("MotorCommand", m)
-        if name not in msgs:
+    def torque_sum(j: str, q: str) -> np.ndarray | None:
+        jm = profile.joints.get(j)
+        if jm is None:
+            return None
+        out = None
+        for m in jm.motors:
+            g = profile.motors[m].gear_ratio
+            if q == "command":
+                v = joint[m].get("command")
+            elif "current" in joint[m]:
+                v = profile.torque.torque(joint[m]["current"])
+            else:
+                v = joint[m].get("torque")
+            if v is None:
+                return None
+            v = v if g == 1.0 else g * v
+            out = v if out is None else out + v
+        return out
+
+    for j, ang, vel in (
+        ("leg_angle", "theta1_rad", "theta1dot_radps"),
+        ("tail_angle", "phi2_rad", "phi2dot_radps"),
+    ):
+        a = combine(j, "position")
+        if a is None:
             continue
-        tf, raw = msgs[name]
-        br = account(name, f"cmd_{m}", tf, raw, hold=True)
-        s = lay[name].signals["torque"]
-        tau = profile.motors[m].direction * (raw["torque"] * s.scale + s.offset)
-        tau = np.where(raw["mode"] == 0, 0.0, tau)  # mode off: no torque whatever the field says
-        v = _hold(tf, tau, tg, br=br)
-        v[br.invalid] = np.nan
-        cmd[m] = v
-        cols[f"tau_cmd_{m}_nm"] = v
-    if "hip_left" in cmd and "hip_right" in cmd:
-        cols["tau_hip_cmd_nm"] = cmd["hip_left"] + cmd["hip_right"]
-    if "tail_a" in cmd and "tail_b" in cmd:
-        cols["tau_tail_cmd_nm"] = cmd["tail_a"] + cmd["tail_b"]
-
-    # ---- controller state (held)
-    if "ControllerState" in msgs:
-        tf, raw = msgs["ControllerState"]
-        br = account("ControllerState", "state", tf, raw, hold=True)
-        for col, sig_name in (("mode", "mode"), ("body", "body"), ("armed", "armed")):
-            e = np.asarray(raw[sig_name], np.int64)
-            s_lay = lay["ControllerState"].signals[sig_name]
-            lo = 0 if s_lay.minimum is None else s_lay.minimum
-            hi = 127 if s_lay.maximum is None else min(s_lay.maximum, 127)
-            bad = (e < lo) | (e > hi)
-            if bad.any():  # not a value of the enumeration (and may not fit int8): unknown
-                meta.extra.setdefault("out_of_range", {})[f"ControllerState.{sig_name}"] = int(
-                    np.count_nonzero(bad)
-                )
-                e = np.where(bad, -1, e)
-            v = _hold(tf, e, tg, -1, br=br)
-            v[br.invalid] = -1
-            cols[col] = v.astype(np.int8)
-        st = unwrap_at(raw["stride"], STRIDE_MODULUS, tf + t0, hints.get("ControllerState.stride"))
-        if len(st):
-            unwrap_last["ControllerState.stride"] = (float(tf[-1] + t0), float(st[-1]))
-        v = _hold(tf, st, tg, -1, br=br)
-        v[br.invalid] = -1
-        cols["stride_counter"] = v.astype(np.int64)
-    if "ControllerTargets" in msgs:
-        tf, raw = msgs["ControllerTargets"]
-        br = account("ControllerTargets", "targets", tf, raw, hold=True)
-        sig = lay["ControllerTargets"].signals
-        for col, s in (
-            ("td_angle_cmd_rad", "td_angle"),
-            ("pump_accel_cmd_mps2", "pump_accel"),
-            ("target_speed_cmd_mps", "target_speed"),
-        ):
-            v = _hold(tf, raw[s] * sig[s].scale + sig[s].offset, tg, br=br)
-            v[br.invalid] = np.nan
+        cols[ang] = a
+        v = combine(j, "velocity")
+        cols[vel] = v if v is not None else savgol_runs(a, joint_valid(j), dt)
+    ty = combine("tail_yaw", "position")
+    if ty is not None:
+        cols["tail_yaw_rad"] = ty
+    for j, col in (("leg_angle", "tau_hip_nm"), ("tail_angle", "tau_tail_nm")):
+        v = torque_sum(j, "torque")
+        if v is not None:
             cols[col] = v
-    if "Health" in msgs:
-        tf, raw = msgs["Health"]
-        br = account("Health", "health", tf, raw, hold=True)
-        sig = lay["Health"].signals
-        v = _hold(tf, raw["battery"] * sig["battery"].scale, tg, br=br)
-        v[br.invalid] = np.nan
-        cols["battery_v"] = v
-        f = _hold(tf, raw["faults"], tg, -1, br=br)
-        f[br.invalid] = -1
-        cols["faults"] = f.astype(np.int32)
+    for j, col in (("leg_angle", "tau_hip_cmd_nm"), ("tail_angle", "tau_tail_cmd_nm")):
+        v = torque_sum(j, "command")
+        if v is not None:
+            cols[col] = v
+
+    # ---- controller (held)
+    for q, col in (("mode", "mode"), ("body", "body"), ("armed", "armed")):
+        if f"controller.{q}" in grid:
+            cols[col] = grid[f"controller.{q}"].astype(np.int8)
+    if "controller.stride" in grid:
+        cols["stride_counter"] = grid["controller.stride"].astype(np.int64)
+    for q, col in (
+        ("td_angle", "td_angle_cmd_rad"),
+        ("pump_accel", "pump_accel_cmd_mps2"),
+        ("target_speed", "target_speed_cmd_mps"),
+        ("battery", "battery_v"),
+    ):
+        if f"controller.{q}" in grid:
+            cols[col] = grid[f"controller.{q}"]
+    if "controller.faults" in grid:
+        cols["faults"] = grid["controller.faults"].astype(np.int32)
 
     # ---- gains in force: GainReport, and GainAck of applied/clamped changes
     gt: list[np.ndarray] = []
     gp: list[np.ndarray] = []
     gv: list[np.ndarray] = []
-    for name in ("GainReport", "GainAck"):
-        if name not in msgs:
+    for name in (profile.lab.gain_report, profile.lab.gain_ack):
+        if not name or name not in msgs:
             continue
         tf, raw = msgs[name]
         meta.frame_counts[name] = len(tf)
-        keep = np.ones(len(tf), bool) if name == "GainReport" else raw["status"] <= 1
+        is_ack = name == profile.lab.gain_ack
+        keep = raw["status"] <= 1 if is_ack else np.ones(len(tf), bool)
         finite = np.isfinite(raw["value"])
         if (keep & ~finite).any():  # a NaN/inf gain cannot be in force: keep the previous one
             nf = meta.extra.setdefault("nonfinite_gain_values", {})
@@ -558,15 +770,16 @@ def frames_to_telemetry(
                 continue
             sel = p_all == spec.id
             cols[f"gain_{g}"] = _hold(t_all[sel], v_all[sel], tg)
-    for name in ("GainSet", "EStop", "Arm", "LabHeartbeat"):
-        if name in msgs:
+    for name in frames_by:  # the lab's own frames, heartbeats, anything else of the DBC
+        if name not in meta.frame_counts:
             meta.frame_counts[name] = len(frames_by[name][0])
 
     # ---- fill anything absent, combine validity
     for c in COLUMNS:
         if c.name not in cols:
             cols[c.name] = empty_column(c.name, n)
-    cols["valid"] = cols["valid_boom"] & np.logical_and.reduce([cols[f"valid_{m}"] for m in MOTORS])
+    need = [boom_valid] + [joint_valid(j) for j in REQUIRED_JOINTS]
+    cols["valid"] = np.logical_and.reduce(need)
     meta.extra["unwrap_last"] = unwrap_last
     return Telemetry(cols, meta)
 
@@ -693,7 +906,11 @@ class LiveTelemetry:
         codec = profile.codec
         self._known_ids = np.array(sorted(codec.by_id), np.uint32)
         self._gain_ids = np.array(
-            [codec.messages[m].frame_id for m in ("GainReport", "GainAck") if m in codec.messages],
+            [
+                codec.messages[m].frame_id
+                for m in (profile.lab.gain_report, profile.lab.gain_ack)
+                if m and m in codec.messages
+            ],
             np.uint32,
         )
         self._next_k = 0  # next grid index to append
@@ -714,7 +931,14 @@ class LiveTelemetry:
         if len(frames):
             self._count_unknown(frames)
             self._pending.append(frames)
-            self.t_latest = max(self.t_latest, float(frames.t.max()))
+            # The grid advances with the frames received from the bus only. The frames this
+            # host sent (FrameFlags.TX: heartbeat, e-stop, gains) carry the host's clock: with
+            # a robot (or a simulator behind real time) stamping its frames a little earlier,
+            # they would push the grid past the robot's data, and those rows would be finalised
+            # invalid for good (the charts and the robot drawing empty, "no data").
+            rx = (frames.flags & int(FrameFlags.TX)) == 0
+            if rx.any():
+                self.t_latest = max(self.t_latest, float(frames.t[rx].max()))
             if self.t0 is None:
                 self.t0 = float(frames.t.min())
 
@@ -748,8 +972,8 @@ class LiveTelemetry:
         if self._pending:
             self._frames = FrameBatch.concat([self._frames, *self._pending]).sorted_by_time()
             self._pending = []
-        if self.t0 is None or not len(self._frames):
-            return 0
+        if self.t0 is None or not len(self._frames) or not np.isfinite(self.t_latest):
+            return 0  # (no frame from the bus yet: only frames this host sent)
         t_end = self.t_latest - self.latency_s
         k_end = int(np.floor((t_end - self.t0) * self.rate + 1e-3))
         if k_end < self._next_k:

@@ -119,6 +119,15 @@ COLUMN_BY_NAME: dict[str, Column] = {c.name: c for c in COLUMNS}
 VALID_GROUPS: tuple[str, ...] = tuple(
     c.name.removeprefix("valid_") for c in COLUMNS if c.name.startswith("valid_")
 )
+STRIDE_QUANTITIES: dict[str, str] = {
+    "x_m": "boom yaw",
+    "z_m": "boom elevation",
+    "phi1_rad": "body pitch",
+    "theta1_rad": "leg angle",
+    "phi2_rad": "tail angle",
+}
+"""The columns every stride needs, with the quantity each comes from: a table is ``valid`` only
+where all are known; ingest checks them at load, the "0 strides" warning names the missing."""
 
 
 @dataclass

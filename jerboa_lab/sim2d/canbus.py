@@ -18,6 +18,10 @@ frame the real robot would put on the bus, at its DBC rate, as a bus recorder wo
 
 Which frames are "sensor" frames and which the controller's comes from the DBC's senders; periods
 come from the DBC's ``GenMsgCycleTime``. Nothing here makes a ``can.Message``.
+
+A profile whose bus is not the Jerboa's (an ODrive hopper, say) is simulated on the Jerboa's
+electronics (:func:`simulated_body`) and its frames are made through its own profile: the joint
+values are split onto its motors (gear ratios, directions, zeros) and encoded into its messages.
 """
 
 from __future__ import annotations
@@ -271,10 +275,16 @@ class FrameGenerator:
         self._temp_c = np.full(4, self.options.ambient_temp_c)
         self._gain_report_next = 0
         self._last_gains: dict[str, float] = {}
-        self.schedule = self._build_schedule()
-        self._families = self._build_families()
         self.sent_per_id: dict[int, int] = {}
         self.dropped_per_id: dict[int, int] = {}
+        self._generic: _ProfileEmitter | None = None
+        if not profile.is_jerboa_bus:  # another robot's bus: frames through its profile
+            self._generic = _ProfileEmitter(self)
+            self.schedule = self._generic.schedule
+            self._families = []
+            return
+        self.schedule = self._build_schedule()
+        self._families = self._build_families()
 
     # ------------------------------------------------------------------------------ schedule
     def _build_schedule(self) -> list[_Periodic]:
@@ -336,7 +346,7 @@ class FrameGenerator:
         sl = self.codec.messages[name].signals[signal]
         v = np.asarray(value, np.float64)
         if sl.is_float:
-            return v
+            return v if sl.scale == 1.0 and sl.offset == 0.0 else (v - sl.offset) / sl.scale
         r = np.rint((v - sl.offset) / sl.scale) if sl.offset else np.rint(v / sl.scale)
         r[~np.isfinite(r)] = 0.0
         if modular:
@@ -492,6 +502,8 @@ class FrameGenerator:
         n = len(block)
         if n == 0 and not replies:
             return FrameBatch.empty()
+        if self._generic is not None:
+            return self._generic.frames(block, replies)
         k = self._tick + np.arange(n)
         self._tick += n
         nz = SensorNoise.none() if block.noise_applied else self.options.noise
@@ -551,6 +563,10 @@ class FrameGenerator:
         t = self._timestamps(t_tick, tick, group, arb, dlc)
         order = np.argsort(t, kind="stable")
         fb = FrameBatch(t[order], arb[order], dlc[order], data[order], np.zeros(len(t), np.uint8))
+        return self._count_and_drop(fb)
+
+    def _count_and_drop(self, fb: FrameBatch) -> FrameBatch:
+        """Count the frames sent per ID, then drop the configured random fraction (counted)."""
         u, c = np.unique(fb.arb_id, return_counts=True)
         for a, b in zip(u.tolist(), c.tolist(), strict=True):
             self.sent_per_id[a] = self.sent_per_id.get(a, 0) + b
@@ -599,3 +615,198 @@ class FrameGenerator:
         t = np.empty(m)
         t[order] = t_sorted + stamp
         return t
+
+
+# ------------------------------------------------------------------------------ any profile
+
+
+def simulated_body(profile: Profile) -> Profile:
+    """The profile the simulator runs: the robot's body, boom and gains on the Jerboa's
+    electronics (its four motors and its bus), whatever bus the robot itself has.
+
+    The physics and the emulated firmware are written for the Jerboa's four motors and frames;
+    :class:`FrameGenerator` then re-encodes their joint values onto ``profile``'s own bus, so any
+    profile can be exercised without hardware. A Jerboa-bus profile is returned unchanged."""
+    import dataclasses
+
+    from jerboa_lab.model.profile import DEFAULT_PROFILE, load_profile
+
+    if profile.is_jerboa_bus:
+        return profile
+    jer = load_profile(DEFAULT_PROFILE)
+    body = dataclasses.replace(
+        jer,
+        name=profile.name,
+        boom=dataclasses.replace(
+            profile.boom, yaw=jer.boom.yaw, elevation=jer.boom.elevation, pitch=jer.boom.pitch
+        ),
+        torque=profile.torque,
+        robot=profile.robot,
+        leg=profile.leg,
+        gains=dict(profile.gains) or dict(jer.gains),
+        hash=profile.hash,
+    )
+    body.__dict__["db"] = jer.db
+    return body
+
+
+class _ProfileEmitter:
+    """The generic half of :class:`FrameGenerator`, for a profile that is not the Jerboa's bus.
+
+    The simulator's ticks (Jerboa motors, see :func:`simulated_body`) become joint values (leg
+    and tail angle, velocity, torque, command), which are split onto the profile's motors through
+    its ``[joints]``, gear ratios, directions and zeros, then encoded into every periodic message
+    of its DBC: mapped signals carry their quantity, a ``counter`` signal its rolling count, the
+    others 0."""
+
+    def __init__(self, gen: FrameGenerator) -> None:
+        self.gen = gen
+        prof = gen.profile
+        self.body = simulated_body(prof)
+        self.by_msg: dict[str, list[tuple[str, Any]]] = {}
+        for key, sm in prof.quantities().items():
+            self.by_msg.setdefault(sm.message, []).append((key, sm))
+        lab = {getattr(prof.lab, r) for r in ("estop", "arm", "heartbeat", "gain_set", "gain_ack")}
+        out: list[_Periodic] = []
+        for m in prof.db.messages:
+            senders = set(m.senders or ())
+            if m.name in lab or LAB_NODE in senders or not m.cycle_time:
+                continue
+            keys = [k for k, _ in self.by_msg.get(m.name, [])]
+            ctl = any(k.startswith("controller.") or k.endswith(".command") for k in keys)
+            period = max(1, round(m.cycle_time / 1000.0 / gen.dt))
+            out.append(_Periodic(m.name, int(m.frame_id), int(m.length), period, 1 if ctl else 0))
+        self.schedule = sorted(out, key=lambda p: (p.group, p.frame_id))
+        self.motors = list(prof.motors)
+        gen._temp_c = np.full(len(self.motors), gen.options.ambient_temp_c)
+
+    def _values(self, blk: TickBlock, nz: SensorNoise) -> dict[str, np.ndarray]:
+        """SI value of every mapped quantity at every tick of ``blk``, as its sensor reads it."""
+        g, prof, body = self.gen, self.gen.profile, self.body
+        n = len(blk)
+        cal = [body.motors[m] for m in MOTORS]
+        d = np.array([c.direction for c in cal], np.float64)
+        z = np.array([c.zero_rad for c in cal], np.float64)
+        vals: dict[str, np.ndarray] = {  # noise drawn in the Jerboa path's order (same seed)
+            "boom.yaw": g._noisy(blk.boom_yaw_rad, nz.boom_yaw_rad),
+            "boom.elevation": g._noisy(blk.boom_elevation_rad, nz.boom_elevation_rad),
+            "boom.pitch": g._noisy(blk.body_pitch_rad, nz.body_pitch_rad),
+        }
+        jp = d * (g._noisy(blk.motor_pos_rad, nz.motor_pos_rad) - z)
+        jv = d * g._noisy(blk.motor_vel_radps, nz.motor_vel_radps)
+        jt = body.torque.torque(d * g._noisy(blk.motor_current_a, nz.motor_current_a))
+        on = (blk.armed != 0) & (blk.mode != Mode.ESTOPPED) & (blk.mode != Mode.FAULT)
+        jc = np.where(on[:, None], d * blk.command_nm, 0.0)
+        joint = {  # angle, velocity, torque, command on each joint
+            "leg_angle": (
+                0.5 * (jp[:, 0] + jp[:, 1]),
+                0.5 * (jv[:, 0] + jv[:, 1]),
+                jt[:, 0] + jt[:, 1],
+                jc[:, 0] + jc[:, 1],
+            ),
+            "tail_angle": (
+                0.5 * (jp[:, 2] + jp[:, 3]),
+                0.5 * (jv[:, 2] + jv[:, 3]),
+                jt[:, 2] + jt[:, 3],
+                jc[:, 2] + jc[:, 3],
+            ),
+        }
+        yaw, yaw_v = 0.5 * (jp[:, 2] - jp[:, 3]), 0.5 * (jv[:, 2] - jv[:, 3])
+        currents = np.zeros((n, len(self.motors)))
+        for i, m in enumerate(self.motors):
+            mc = prof.motors[m]
+            jn = next(
+                (
+                    j
+                    for j in ("leg_angle", "tail_angle")
+                    if j in prof.joints and m in prof.joints[j].motors
+                ),
+                None,
+            )
+            if jn is None:
+                continue
+            share = len(prof.joints[jn].motors) * mc.gear_ratio
+            q, qd, tau, cmd = joint[jn]
+            ty = prof.joints.get("tail_yaw")
+            if ty is not None and m in ty.motors and ty.combine == "halfdiff":
+                sign = 1.0 if ty.motors[0] == m else -1.0
+                q, qd = q + sign * yaw, qd + sign * yaw_v
+            dm, gr = float(mc.direction), mc.gear_ratio
+            cur = prof.torque.current(tau / share)  # each motor's share, before the gear
+            currents[:, i] = cur
+            vals[f"motors.{m}.position"] = dm * q * gr + mc.zero_rad
+            vals[f"motors.{m}.velocity"] = dm * qd * gr
+            vals[f"motors.{m}.current"] = dm * cur
+            vals[f"motors.{m}.torque"] = dm * tau / share
+            vals[f"motors.{m}.command"] = dm * cmd / share
+        temps = g._temperatures(currents) if n else np.zeros((0, len(self.motors)))
+        for i, m in enumerate(self.motors):
+            vals[f"motors.{m}.temperature"] = temps[:, i]
+        amps = np.abs(blk.motor_current_a).sum(axis=1)
+        vals.update(
+            {
+                "controller.mode": blk.mode,
+                "controller.body": np.full(n, int(g.body)),
+                "controller.stride": blk.stride,
+                "controller.armed": (blk.armed != 0).astype(np.int64),
+                "controller.td_angle": blk.td_angle_rad,
+                "controller.pump_accel": blk.pump_accel_mps2,
+                "controller.target_speed": blk.target_speed_mps,
+                "controller.faults": blk.faults,
+                "controller.battery": g.options.battery_nominal_v
+                - g.options.battery_internal_ohm * amps,
+            }
+        )
+        return vals
+
+    def frames(
+        self,
+        block: TickBlock,
+        replies: Sequence[tuple[float, str, Mapping[str, float]]] = (),
+    ) -> FrameBatch:
+        g = self.gen
+        n = len(block)
+        k = g._tick + np.arange(n)
+        g._tick += n
+        nz = SensorNoise.none() if block.noise_applied else g.options.noise
+        vals = self._values(block, nz) if n else {}
+        ids, dlcs, ticks, groups, datas = [], [], [], [], []
+        for p in self.schedule:
+            idx = np.flatnonzero(k % p.period_ticks == 0)
+            if not len(idx):
+                continue
+            raw: dict[str, Any] = {}
+            for key, sm in self.by_msg.get(p.name, []):
+                si = np.asarray(vals[key], np.float64)[idx]
+                dbc = (si - sm.offset) / sm.factor if (sm.offset or sm.factor != 1.0) else si
+                raw[sm.signal] = g._raw(p.name, sm.signal, dbc, modular=sm.wrap)
+            lay = g.codec.messages[p.name]
+            if "counter" in lay.signals and "counter" not in raw:
+                raw["counter"] = g._next_counters(p.name, len(idx))
+            datas.append(g.codec.encode_raw(p.name, len(idx), **raw))
+            ids.append(np.full(len(idx), p.frame_id, np.uint32))
+            dlcs.append(np.full(len(idx), p.dlc, np.uint8))
+            ticks.append(idx)
+            groups.append(np.full(len(idx), p.group, np.int64))
+        replies = [r for r in replies if r[1] in g.codec.messages]
+        if replies:
+            t_first = float(block.t[0]) if n else float(replies[0][0])
+            for name in dict.fromkeys(r[1] for r in replies):
+                mine = [r for r in replies if r[1] == name]
+                lay = g.codec.messages[name]
+                tr = np.array([r[0] for r in mine], np.float64)
+                ti = np.clip(np.floor((tr - t_first) / g.dt + 1e-9), 0, max(n - 1, 0))
+                datas.append(g._encode_replies(name, [r[2] for r in mine]))
+                ids.append(np.full(len(mine), lay.frame_id, np.uint32))
+                dlcs.append(np.full(len(mine), lay.length, np.uint8))
+                ticks.append(ti.astype(np.int64))
+                groups.append(np.ones(len(mine), np.int64))
+        if not datas:
+            return FrameBatch.empty()
+        arb, dlc = np.concatenate(ids), np.concatenate(dlcs)
+        tick, group, data = np.concatenate(ticks), np.concatenate(groups), np.concatenate(datas)
+        t_tick = block.t if n else np.array([replies[0][0]])
+        t = g._timestamps(t_tick, tick, group, arb, dlc)
+        order = np.argsort(t, kind="stable")
+        fb = FrameBatch(t[order], arb[order], dlc[order], data[order], np.zeros(len(t), np.uint8))
+        return g._count_and_drop(fb)

@@ -104,6 +104,12 @@ def parse_host_port(text: str, default_port: int) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+MAX_LAG_S = 0.5
+"""How far behind real time the simulated robot may fall before it skips ahead (s): below the
+dashboard's 1 s staleness limit, above the stalls a busy machine has every so often (which the
+loop catches up on, lab frames reaching the firmware spread as they arrived)."""
+
+
 @dataclass
 class RobotStats:
     """Counters of a running simulated robot."""
@@ -114,6 +120,8 @@ class RobotStats:
     lab_frames: int = 0
     max_lag_s: float = 0.0
     late_ticks: int = 0
+    skips: int = 0  # times the loop, too far behind real time, skipped ahead (max_lag_s)
+    skipped_s: float = 0.0  # real time skipped in all (a gap in the robot's frames)
 
 
 class SimulatedRobot:
@@ -143,6 +151,7 @@ class SimulatedRobot:
         block_ticks: int = 5,
         sim_overrides: Mapping[str, Any] | None = None,
         bus: Any = None,
+        max_lag_s: float = MAX_LAG_S,
     ) -> None:
         from jerboa_lab.sim2d.headless import SimLoop
 
@@ -158,8 +167,10 @@ class SimulatedRobot:
         if block_ticks < 1:
             raise ConfigError("block_ticks must be >= 1")
         self.options = options or BusOptions(noise=SensorNoise(), seed=seed)
+        from jerboa_lab.sim2d.canbus import simulated_body
+
         self.loop = SimLoop(
-            self.profile,
+            simulated_body(self.profile),  # any profile; FrameGenerator encodes through it
             self.body,
             gains=gains,
             seed=seed,
@@ -174,6 +185,9 @@ class SimulatedRobot:
         self.dt = 1.0 / self.params.control_hz
         self.bitrate = bitrate
         self.block_ticks = block_ticks
+        if not max_lag_s > 0:
+            raise ConfigError("max_lag_s must be positive")
+        self.max_lag_s = float(max_lag_s)
         self._serve = serve
         self._allow_remote_serve = allow_remote_serve
         self._bus = bus
@@ -377,6 +391,25 @@ class SimulatedRobot:
                 self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
                 if lag > self.dt:
                     self.stats.late_ticks += 1
+                if lag > self.max_lag_s and not rows:
+                    self._skip_ahead(lag)
+
+    def _skip_ahead(self, lag: float) -> None:
+        """Re-anchor simulated time on the wall clock ``lag`` seconds later (between blocks).
+
+        A machine too busy for real time would otherwise leave the robot further behind with
+        every second: its frames stamped ever older (the dashboard then shows data a minute
+        old, or none) and the lab's frames, handed to the firmware at their arrival in
+        simulated time, obeyed ever later (an E-STOP a minute late). A real robot never waits:
+        the simulated one keeps its state and resumes at the wall clock, and the skipped time
+        is a gap in its frames, as a stalled robot's would be.
+        """
+        assert self._gen is not None
+        self._wall0 += lag
+        self.t0_unix += lag
+        self._gen.t0_unix += lag
+        self.stats.skips += 1
+        self.stats.skipped_s += lag
 
     def _emit(self, fb: FrameBatch) -> None:
         if not len(fb):

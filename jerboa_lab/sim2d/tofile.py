@@ -45,23 +45,26 @@ def simulate_to_file(
     progress: bool = False,
     still: bool = False,
     settle_s: float = STILL_SETTLE_S,
+    leap_at: tuple[float, ...] = (),
+    leap_rad: float = 0.05,
 ) -> dict[str, Any]:
     """Run headless, make the frames, write them and the ground truth. Returns a summary.
 
     ``still``: the robot disarmed (no torque), left ``settle_s`` to come to rest on the ground
     at the end of its boom; the file holds the ``duration_s`` after that, a pose to calibrate
-    from (``jerboa-lab calibrate --from``).
+    from (``jerboa-lab calibrate --from``). ``leap_at``: times (s, file time) at which a GainSet
+    of ``leap`` = ``leap_rad`` goes to the firmware, which spends it at the next touchdown.
     """
     import numpy as np
 
     from jerboa_lab.model.profile import GAIN_NAMES
-    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock
+    from jerboa_lab.sim2d.canbus import FrameGenerator, TickBlock, simulated_body
     from jerboa_lab.sim2d.headless import simulate
 
     wall0 = time.perf_counter()
     skip_s = settle_s if still else 0.0
     run = simulate(
-        profile,
+        simulated_body(profile),  # any profile: its frames are made through it below
         body,
         duration_s=duration_s + skip_s,
         gains=gains,
@@ -71,6 +74,8 @@ def simulate_to_file(
         progress=progress,
         label=out.name,
         armed=not still,
+        leap_at=[t + skip_s for t in leap_at],
+        leap_rad=leap_rad,
         **overrides,
     )
     keep = np.asarray(run.t) >= skip_s - 1e-9

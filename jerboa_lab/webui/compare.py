@@ -1,10 +1,12 @@
 """Compare and Simulate: recordings (and simulated bodies) grouped, as the composition figure.
 
 Each loaded recording becomes an :class:`Entry` (telemetry + the analysis' stride table + labels).
-Entries are grouped by body, tail mass, file or a gain; the composition figure has one column
-per template (vertical χ, fore-aft leg angle, pitch a1, shape a2), mean ± std of the last
+Entries are grouped by body, tail mass, file or a gain; the composition has one interactive
+chart per template (vertical χ, fore-aft leg angle, pitch a1, shape a2), mean ± std of the last
 ``n_strides`` valid strides of each entry aligned at touchdown, stance shaded, the template
-prediction in black; a summary table per group sits under it.
+prediction in black, drawn by the browser at the panel's width (a picture scaled down to the
+panel was unreadable). Under it: a summary table per group, the invalid strides with the reason
+in words, and the return-map verdicts as a table, each narrow enough for the panel.
 
 The Simulate panel runs the headless simulator in a child process (so a long run can be
 cancelled by terminating it) and adds the result as an entry, converted through the same bus
@@ -13,7 +15,6 @@ frames -> telemetry -> analysis path as a recording.
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 import multiprocessing as mp
@@ -26,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from jerboa_lab.analysis.style import group_colours
 from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import Profile
 
@@ -35,6 +37,10 @@ GROUP_BY = ("body", "tail mass", "file", "gain k_t", "gain k_p", "gain xdot_star
 N_GRID = 120
 SIM_SPEED_ESTIMATE = 3.0  # simulated seconds per wall second, for the progress estimate
 STRIDE_S_ESTIMATE = 0.3
+N_LAST_STRIDES = 5  # per run, in the composition
+PANEL_WIDTH_PX = 780
+PRIMARY_WIDTH_PX = 880  # compare-only: floating over the 3-D view, fits a 1280 px window
+PRIMARY_HEIGHT_PX = 700
 
 
 @dataclass
@@ -219,42 +225,73 @@ def _prediction(
     return pred
 
 
-def composition_figure(comps: Mapping[str, GroupComposition]) -> np.ndarray:
-    """The interactive page's composition figure as an RGB image (one column per template)."""
-    import matplotlib
+CHART_ASPECT = 2.4  # width / height of each composition chart
 
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10.0, 3.0), dpi=75, layout="constrained")
-    axes = fig.subplots(1, len(COLUMNS))
-    colors = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"]
-    for j, (key, title) in enumerate(COLUMNS):
-        a = axes[j]
-        for k, (label, c) in enumerate(comps.items()):
-            col = colors[k % len(colors)]
-            m, s = c.mean[key], c.std[key]
-            a.plot(c.t, m, color=col, lw=1.2, label=f"{label} (n={c.n_strides})")
-            a.fill_between(c.t, m - s, m + s, color=col, alpha=0.2, lw=0)
-            if k == 0:
-                a.axvspan(0.0, c.stance_s, color="0.85", zorder=0)
-                a.plot(c.t, c.prediction[key], "k-", lw=1.0)
-        a.set_title(title, fontsize=8)
-        a.set_xlabel("t from TD (s)", fontsize=7)
-        a.tick_params(labelsize=6)
-    if comps:
-        axes[0].legend(fontsize=6, loc="best")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="raw", dpi=75)
-    w, h = fig.canvas.get_width_height()
-    return np.ascontiguousarray(np.frombuffer(buf.getvalue(), np.uint8).reshape(h, w, 4)[:, :, :3])
+def _rgba(hex_colour: str, alpha: float) -> str:
+    r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def composition_chart(
+    comps: Mapping[str, GroupComposition], key: str, title: str
+) -> dict[str, Any] | None:
+    """One template column of the composition as an interactive uPlot chart (the arguments of
+    ``gui.add_uplot``): per group its mean and a ± std band, stance of the first group shaded,
+    the template prediction in black. Drawn by the browser at the panel's width (never a
+    scaled-down picture), with a cursor that reads the values. None without groups.
+
+    The groups' grids (0 .. each group's mean stride) go onto one grid to the longest; a group
+    is NaN past its own stride (drawn as nothing there).
+    """
+    if not comps:
+        return None
+    t_end = max(float(c.t[-1]) for c in comps.values())
+    t = np.linspace(0.0, t_end, N_GRID)
+    first = next(iter(comps.values()))
+    data: list[np.ndarray] = [t, (t <= first.stance_s).astype(float)]
+    series: list[dict[str, Any]] = [
+        {"label": "t from TD (s)"},
+        {"label": "stance", "stroke": "rgba(0,0,0,0)", "fill": "rgba(120,120,120,0.16)",
+         "scale": "stance", "width": 0.0},
+    ]  # fmt: skip
+    bands: list[dict[str, Any]] = []
+
+    def on_grid(c: GroupComposition, y: np.ndarray) -> np.ndarray:
+        out = np.interp(t, c.t, y, left=np.nan, right=np.nan)
+        out[t > float(c.t[-1]) + 1e-12] = np.nan
+        return out
+
+    # a body keeps its colour of the report and the experiments (analysis/style.py)
+    colours = group_colours(comps)
+    for label, c in comps.items():
+        col = colours[label]
+        m, sd = on_grid(c, c.mean[key]), on_grid(c, c.std[key])
+        i = len(data)
+        data += [m, m + sd, m - sd]
+        series += [
+            {"label": f"{label} (n={c.n_strides})", "stroke": col, "width": 1.5},
+            {"label": "+σ", "stroke": _rgba(col, 0.35), "width": 0.5},
+            {"label": "−σ", "stroke": _rgba(col, 0.35), "width": 0.5},
+        ]
+        bands.append({"series": (i + 1, i + 2), "fill": _rgba(col, 0.15)})
+    data.append(on_grid(first, first.prediction[key]))
+    series.append({"label": "template", "stroke": "#000000", "width": 1.0})
+    return {
+        "data": tuple(data),
+        "series": tuple(series),
+        "bands": tuple(bands),
+        "title": title,
+        "scales": {"x": {"time": False}, "stance": {"auto": False, "range": (0.0, 1.0)}},
+        "aspect": CHART_ASPECT,
+    }
 
 
 def summary_markdown(groups: Mapping[str, Sequence[Entry]]) -> str:
     """One row per group: entries, valid strides, apex, κ, speed, stance and flight times, and
     the event source the strides were cut with."""
     head = (
-        "| group | files | strides | apex z (m) | κ | speed (m/s) | stance (s) | flight (s) "
+        "| group | runs | valid strides | apex z (m) | κ | speed (m/s) | stance (s) | flight (s) "
         "| events |\n|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
@@ -287,7 +324,7 @@ def verdicts_markdown(groups: Mapping[str, Sequence[Entry]], profile: Profile,
     return map, ``cli.simbridge.full_model_for_table``) and whether each agrees."""
     import pandas as pd
 
-    from jerboa_lab.analysis.returnmaps import format_verdicts, template_return_maps
+    from jerboa_lab.analysis.returnmaps import template_return_maps
 
     tabs = []
     full: dict[str, Any] = {}
@@ -308,7 +345,76 @@ def verdicts_markdown(groups: Mapping[str, Sequence[Entry]], profile: Profile,
     maps = template_return_maps(pd.concat(tabs, ignore_index=True), group_by="group",
                                 profile=profile, n_boot=n_boot,
                                 full_model=full or None)  # fmt: skip
-    return "```\n" + format_verdicts(maps) + "\n```"
+    return verdicts_table(maps, full_model=full_model is not None)
+
+
+def verdicts_table(maps: Mapping[str, Mapping[str, Any]], *, full_model: bool = False) -> str:
+    """The CLI's verdicts (:func:`jerboa_lab.analysis.returnmaps.format_verdicts`: the same
+    numbers) as a markdown table that fits the panel: one row per group and template, the
+    reasons a prediction misses as notes under it, the full-model column only when asked."""
+    from jerboa_lab.analysis.returnmaps import _agree_text, _fmt_eigs
+
+    srcs = sorted({rm.events for res in maps.values() for rm in res.values() if rm.events})
+    head = ["group", "map", "pairs", "measured eigenvalues", "spectral radius 95 % CI", "template"]
+    head += ["full model"] if full_model else []
+    head += ["agrees", "verdict"]
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    notes: list[str] = []
+    for gname, res in maps.items():
+        for name, rm in res.items():
+            na = rm.degenerate is not None
+            lo, hi = rm.radius_ci
+            ci = "-" if na or not np.isfinite(lo) else f"{lo:.2f} – {hi:.2f}"
+            if na:
+                eig, tmpl, full, agree, why = f"n/a ({rm.degenerate})", "n/a", "n/a", "-", ""
+            else:
+                eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
+                tmpl, full = (
+                    _fmt_eigs(rm.predicted_eigenvalues),
+                    _fmt_eigs(rm.full_model_eigenvalues),
+                )
+                agree, why = _agree_text(rm)
+                if not full_model:
+                    agree = agree.split("/")[0]
+            cells = [gname, name, str(rm.n_pairs), eig, ci, tmpl]
+            cells += [full] if full_model else []
+            cells += [agree, rm.verdict]
+            rows.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+            if why:
+                notes.append(f"- {gname}, {name}: {why}")
+    events = ", ".join(srcs) if srcs else "unknown"
+    out = [f"**Return maps** (events: {events}, what defines touchdown and liftoff)", "", *rows]
+    if notes:
+        out += ["", "Why a prediction misses:", *notes]
+    return "\n".join(out)
+
+
+def invalid_strides_markdown(entries: Sequence[Entry], max_rows: int = 12) -> str:
+    """The invalid strides of each run with the reason in words (the stride table's
+    ``reason``): a count per run, then the strides themselves, newest last."""
+    from jerboa_lab.webui.views import reason_text
+
+    out = ["**Invalid strides** (left out of the figure and the statistics)", ""]
+    rows: list[str] = []
+    counts: list[str] = []
+    for e in entries:
+        tab = e.table
+        if tab is None or not len(tab) or "valid" not in tab:
+            continue
+        bad = tab[~tab["valid"].astype(bool)]
+        counts.append(f"- {e.label}: {len(bad)} of {len(tab)} strides invalid")
+        for _, r in bad.iterrows():
+            why = reason_text(r.get("reason", "")) or "invalid"
+            rows.append(f"| {e.label} | {int(r['stride'])} | {float(r['t_td']):.2f} | {why} |")
+    if not counts:
+        return ""
+    out += counts
+    if rows:
+        shown = rows[-max_rows:]
+        out += ["", "| run | stride | TD at (s) | why |", "|---|---|---|---|", *shown]
+        if len(rows) > len(shown):
+            out += ["", f"*… and {len(rows) - len(shown)} more before these*"]
+    return "\n".join(out)
 
 
 # ------------------------------------------------------------------------------ simulation
@@ -358,7 +464,9 @@ class SimJob:
         ctx = mp.get_context("spawn")
         self.req = req
         self.q = ctx.Queue()
-        self.proc = ctx.Process(target=_child, args=(runner, req, str(profile.path), self.q), daemon=True)
+        self.proc = ctx.Process(
+            target=_child, args=(runner, req, str(profile.path), self.q), daemon=True
+        )
         self.t0 = time.monotonic()
         self.expected_s = 1.5 + req.n_strides * STRIDE_S_ESTIMATE / SIM_SPEED_ESTIMATE
         self.proc.start()
@@ -406,7 +514,10 @@ class CompareView:
         paths: Sequence[str | Path] = (),
         simulate: Any = None,
         full_model: Any = None,
+        primary: bool = False,
     ) -> None:
+        """``primary``: Compare is what the session is for (``dashboard --compare`` without
+        live data or a replay): its panel takes the width the live panel would have."""
         self.app = app
         self._full_model = full_model  # (table, profile) -> {body: maps}, from the CLI; None: none
         self._full_cache: dict[tuple, Any] = {}
@@ -417,24 +528,29 @@ class CompareView:
         self._stop = threading.Event()
         gui = app.web.viser.gui
         self.panel = gui.add_panel()
-        with self.panel.add_tab("Compare"):
-            self.group_by = gui.add_dropdown("Group by", GROUP_BY, initial_value="body")
+        self._tab = self.panel.add_tab("Compare")
+        with self._tab:
+            self.group_by = gui.add_dropdown("Group by", GROUP_BY, initial_value="body", order=1.0)
             self.group_by.on_update(lambda e: self._guarded(e, self.refresh))
             self.full_box = gui.add_checkbox(
                 "Full-model column",
                 False,
                 disabled=full_model is None,
+                order=2.0,
                 hint="the simulator's own return map in the verdict table (kick experiments: a "
                 "few seconds per body, then cached), as `strides --full-model`",
             )
             self.full_box.on_update(lambda e: self._guarded(e, self.refresh))
-            self.upload = gui.add_upload_button("Add recording (.mcap)")
+            self.upload = gui.add_upload_button("Add recording (.mcap)", order=3.0)
             self.upload.on_upload(self._on_upload)
-            self.clear = gui.add_button("Clear")
+            self.clear = gui.add_button("Clear", order=4.0)
             self.clear.on_click(lambda e: self._guarded(e, self._clear))
-            self.status_md = gui.add_markdown("*no recordings loaded*")
-            self.figure = gui.add_image(np.full((225, 750, 3), 255, np.uint8), format="png")
-            self.summary_md = gui.add_markdown("")
+            self.status_md = gui.add_markdown("*no recordings loaded*", order=10.0)
+            self.figure_note = gui.add_markdown("", order=11.0)
+            self.charts: list[Any] = []  # one uPlot per template column (order 12.x)
+            self.summary_md = gui.add_markdown("", order=20.0)
+            self.invalid_md = gui.add_markdown("", order=21.0)
+            self.verdicts_md = gui.add_markdown("", order=22.0)
         self._runner = simulate  # (SimRequest, Profile) -> Telemetry, from the CLI; None: no panel
         if simulate is not None:
             with self.panel.add_tab("Simulate"):
@@ -476,8 +592,13 @@ class CompareView:
                 self.sim_cancel.on_click(lambda e: self._guarded(e, self._cancel_sim))
                 self.sim_progress = gui.add_progress_bar(0.0, visible=False)
                 self.sim_md = gui.add_markdown("")
-        self.panel.dock_right()
-        self.panel.set_width(780)
+        if primary:
+            # Over the (empty) 3-D view: viser keeps a second panel docked on one edge at its
+            # default 300 px, where a chart or a table of nine columns cannot be read.
+            self.panel.float(x=8, y=8, width=PRIMARY_WIDTH_PX, height=PRIMARY_HEIGHT_PX)
+        else:
+            self.panel.dock_right()
+            self.panel.set_width(PANEL_WIDTH_PX)
         if not paths:
             self.panel.minimize()
         if paths:
@@ -541,29 +662,60 @@ class CompareView:
             entries = list(self.entries)
         if not entries:
             self.status_md.content = "*no recordings loaded*"
-            self.summary_md.content = ""
+            self._set_charts({})
+            self.summary_md.content = self.invalid_md.content = self.verdicts_md.content = ""
             return
         groups = groups_of(entries, self.group_by.value)
         comps = {}
         for label, es in groups.items():
-            c = composition(es, self.profile)
+            c = composition(es, self.profile, N_LAST_STRIDES)
             if c is not None:
                 comps[label] = c
-        from jerboa_lab.webui.render import render
-
-        self.figure.image = render(composition_figure, comps)
-        self.summary_md.content = (
-            summary_markdown(groups)
-            + "\n\n"
-            + verdicts_markdown(
-                groups,
-                self.profile,
-                full_model=self._cached_full_model if self.full_box.value else None,
-            )
+        self._set_charts(comps)
+        self.summary_md.content = summary_markdown(groups)
+        self.invalid_md.content = invalid_strides_markdown(entries)
+        self.verdicts_md.content = verdicts_markdown(
+            groups,
+            self.profile,
+            full_model=self._cached_full_model if self.full_box.value else None,
         )
         self.status_md.content = f"{len(entries)} runs in {len(groups)} groups: " + ", ".join(
             groups
         )
+
+    def _set_charts(self, comps: Mapping[str, GroupComposition]) -> None:
+        """Replace the composition charts (their series depend on the groups)."""
+        for h in self.charts:
+            h.remove()
+        self.charts = []
+        if not comps:
+            self.figure_note.content = ""
+            return
+        self.figure_note.content = (
+            f"**Composition**: mean ± std of the last {N_LAST_STRIDES} valid strides of each run, "
+            "aligned at touchdown; stance shaded; black: the template's prediction. Drag to "
+            "zoom, double-click to reset; the corner button opens a chart full-size."
+        )
+        from jerboa_lab.webui.timeline import push_uplot
+
+        gui = self.app.web.viser.gui
+        with self._tab:
+            for j, (key, title) in enumerate(COLUMNS):
+                chart = composition_chart(comps, key, title)
+                if chart is None:
+                    continue
+                h = gui.add_uplot(
+                    tuple(np.zeros(2) for _ in chart["data"]),
+                    chart["series"],
+                    title=chart["title"],
+                    bands=chart["bands"],
+                    scales=chart["scales"],
+                    aspect=chart["aspect"],
+                    legend={"show": True},
+                    order=12.0 + 0.1 * j,
+                )
+                push_uplot(h, chart["data"])  # NaN (past a stride's end) as null: no line there
+                self.charts.append(h)
 
     def _cached_full_model(self, table: Any, profile: Profile) -> Any:
         """The full model of a group, once per (body, gains in force): it runs the simulator."""

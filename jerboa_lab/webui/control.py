@@ -14,6 +14,12 @@ enforced here, on the server, for each action, whatever the browser shows:
 - e-stop needs no token, is latched and repeats EStop at 10 Hz until released (release needs the
   token); arming starts the 10 Hz lab heartbeat so the robot disarms itself if this app dies.
 
+Messages are the profile's lab roles (``[lab]``: ``profile.lab.estop``, ``.arm``, ...), never the
+Jerboa's literal names, so a lab's own names and IDs are used. A role the profile lacks refuses
+its action with the reason, before anything is sent: a read-only robot (no Arm, no GainSet) is
+not armed or tuned from here, and a robot without an e-stop message has only its hardware kill
+switch (:attr:`ControlPath.estop_available` is False and :meth:`ControlPath.estop` refuses).
+
 The bus is anything with ``send(name, signals)`` and ``add_listener(names, callback(name, t,
 signals))`` (the live source, or a fake in tests). No viser import here: the rules are testable alone.
 """
@@ -102,6 +108,19 @@ class _Pending:
     value: float | None = None
 
 
+_ROLE_TEXT = {
+    "estop": "EStop",
+    "arm": "Arm",
+    "heartbeat": "LabHeartbeat",
+    "gain_set": "GainSet",
+    "gain_ack": "GainAck",
+    "gain_report": "GainReport",
+}
+"""How a refusal names a missing ``[lab]`` role: by the Jerboa's message of that role."""
+_READ_ONLY = "the robot is read-only to the lab"
+_NO_ESTOP = "the robot's hardware kill switch is the only stop"
+
+
 def tokens_equal(presented: str | None, expected: str) -> bool:
     """Constant-time token comparison (``None`` never matches)."""
     if presented is None or not expected:
@@ -153,6 +172,7 @@ class ControlPath:
             raise SafetyError("the control token must not be empty")
         self._bus = bus
         self._profile = profile
+        self._lab = profile.lab
         self._token = token
         self._ack_timeout_s = ack_timeout_s
         self._min_interval_s = min_apply_interval_s
@@ -174,7 +194,9 @@ class ControlPath:
         self.frames_sent: dict[str, int] = {}
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
-        bus.add_listener(["GainAck", "GainReport"], self._on_frames)
+        answers = [n for n in (self._lab.gain_ack, self._lab.gain_report) if n]
+        if answers:
+            bus.add_listener(answers, self._on_frames)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> ControlPath:
@@ -212,6 +234,22 @@ class ControlPath:
     def estop_latched(self) -> bool:
         return self._estop_latched
 
+    @property
+    def estop_available(self) -> bool:
+        """The profile names an e-stop message (``lab.estop``); without one the robot's
+        hardware kill switch is the only stop."""
+        return bool(self._lab.estop)
+
+    @property
+    def can_arm(self) -> bool:
+        """The profile names an arm message (``lab.arm``)."""
+        return bool(self._lab.arm)
+
+    @property
+    def can_tune(self) -> bool:
+        """The profile has gains and names its gain set/ack messages (``Profile.can_tune``)."""
+        return self._profile.can_tune
+
     def confirmed_gains(self) -> dict[str, float]:
         """Gains in force as last reported by the robot (GainAck or GainReport)."""
         with self._lock:
@@ -229,6 +267,13 @@ class ControlPath:
             self._refusal(action, "token", caller)
             raise SafetyError(f"{action} refused: enter the control token printed in the terminal")
 
+    def _missing(self, action: str, role: str, why: str) -> SafetyError:
+        """The refusal of an action whose message (``[lab] role``) the profile lacks."""
+        return SafetyError(
+            f"{action} refused: this profile ({self._profile.name}) has no "
+            f"{_ROLE_TEXT[role]} message (lab.{role}): {why}"
+        )
+
     def validate(self, name: str, value: Any) -> float:
         """The value as a float if it may be sent; raises SafetyError (nothing sent) otherwise."""
         spec = self._profile.gains.get(name)
@@ -245,15 +290,19 @@ class ControlPath:
 
     # ------------------------------------------------------------------ actions
     def estop(self, caller: Caller, reason: int = ESTOP_REASON_OPERATOR) -> None:
-        """Latch the e-stop: EStop now and at 10 Hz until released. Needs no token."""
+        """Latch the e-stop: the profile's e-stop message now and at 10 Hz until released.
+        Needs no token. Refused (nothing latched) when the profile has no e-stop message."""
         if not caller.origin_ok:
             self._refusal("estop", "origin", caller)
             raise SafetyError("estop refused: connection from a foreign origin")
+        if not self._lab.estop:
+            self._refusal("estop", "no message", caller)
+            raise self._missing("e-stop", "estop", _NO_ESTOP)
         with self._lock:
             self._estop_latched = True
             self._armed_intent = False
             self._estop_reason = int(reason)
-        self._send("EStop", {"magic": ESTOP_MAGIC, "reason": int(reason)})
+        self._send(self._lab.estop, {"magic": ESTOP_MAGIC, "reason": int(reason)})
         self._emit("estop", {"client": caller.client_id, "reason": int(reason)})
 
     def release_estop(self, caller: Caller) -> None:
@@ -264,6 +313,8 @@ class ControlPath:
         self._emit("estop_release", {"client": caller.client_id})
 
     def arm(self, caller: Caller) -> None:
+        if not self._lab.arm:
+            raise self._missing("arm", "arm", _READ_ONLY)
         self._require(caller, "arm")
         if self._estop_latched:
             raise SafetyError("arm refused: the e-stop is latched; release it first")
@@ -272,21 +323,26 @@ class ControlPath:
             seq = self._arm_seq
             self._armed_intent = True
         self._send_heartbeat()  # a heartbeat first, so the controller never sees Arm without one
-        self._send("Arm", {"arm": 1, "seq": seq})
+        self._send(self._lab.arm, {"arm": 1, "seq": seq})
         self._emit("arm", {"client": caller.client_id, "seq": seq})
 
     def disarm(self, caller: Caller) -> None:
+        if not self._lab.arm:
+            raise self._missing("disarm", "arm", _READ_ONLY)
         self._require(caller, "disarm")
         with self._lock:
             self._arm_seq = (self._arm_seq + 1) % 256
             seq = self._arm_seq
             self._armed_intent = False
-        self._send("Arm", {"arm": 0, "seq": seq})
+        self._send(self._lab.arm, {"arm": 0, "seq": seq})
         self._emit("disarm", {"client": caller.client_id, "seq": seq})
 
     def set_gain(self, caller: Caller, name: str, value: Any) -> GainResult:
         """Send one GainSet and wait (<= ack timeout) for its GainAck. Never raises for a refusal:
         the result says what happened, so the panel can show it."""
+        if not self.can_tune:
+            role = "gain_ack" if self._lab.gain_set else "gain_set"
+            return self._refused(name, value, str(self._missing(f"set {name}", role, _READ_ONLY)))
         try:
             self._require(caller, f"set {name}")
             v = self.validate(name, value)
@@ -306,7 +362,8 @@ class ControlPath:
                 self._seq = (self._seq + 1) % 256
                 pending = _Pending(spec.id, self._seq)
                 self._pending = pending
-            self._send("GainSet", {"param": spec.id, "seq": pending.seq, "value": v})
+                before = self._confirmed.get(name)  # in force before: the event log shows both
+            self._send(self._lab.gain_set, {"param": spec.id, "seq": pending.seq, "value": v})
             got = pending.event.wait(self._ack_timeout_s)
             with self._lock:
                 self._pending = None
@@ -322,6 +379,7 @@ class ControlPath:
                 "requested": v,
                 "outcome": str(result.outcome),
                 "value_in_force": result.value_in_force,
+                "value_before": before,
                 "seq": result.seq,
             },
         )
@@ -363,8 +421,9 @@ class ControlPath:
     def _on_frames(self, name: str, t: Any, signals: Mapping[str, Any]) -> None:
         params = _scalars(signals["param"])
         values = _scalars(signals["value"])
-        statuses = _scalars(signals["status"]) if name == "GainAck" else [None] * len(params)
-        seqs = _scalars(signals["seq"]) if name == "GainAck" else [None] * len(params)
+        ack = name == self._lab.gain_ack
+        statuses = _scalars(signals["status"]) if ack else [None] * len(params)
+        seqs = _scalars(signals["seq"]) if ack else [None] * len(params)
         for param, value, status, seq in zip(params, values, statuses, seqs, strict=False):
             spec = self._profile.gain_by_id(int(param))
             if spec is None:
@@ -387,22 +446,28 @@ class ControlPath:
                     p.value = value
                     p.event.set()
 
-    def _send(self, name: str, signals: Mapping[str, float]) -> None:
+    def _send(self, name: str | None, signals: Mapping[str, float]) -> None:
+        if not name:  # callers check the role first; never send a frame without a message
+            raise SafetyError("internal: no message for this action in the profile's [lab]")
         self._bus.send(name, dict(signals))
         self.frames_sent[name] = self.frames_sent.get(name, 0) + 1
 
     def _send_heartbeat(self) -> None:
+        if not self._lab.heartbeat:
+            return  # the robot watches no lab heartbeat (nothing disarms it if this app dies)
         with self._lock:
             self._hb_counter = (self._hb_counter + 1) % 256
             c = self._hb_counter
-        self._send("LabHeartbeat", {"counter": c})
+        self._send(self._lab.heartbeat, {"counter": c})
 
     def _tick_loop(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
             try:
-                if self._estop_latched:
-                    self._send("EStop", {"magic": ESTOP_MAGIC, "reason": self._estop_reason})
+                if self._estop_latched and self._lab.estop:
+                    self._send(
+                        self._lab.estop, {"magic": ESTOP_MAGIC, "reason": self._estop_reason}
+                    )
                 elif self._armed_intent:
                     self._send_heartbeat()
             except Exception as e:  # a failing bus must not kill the ticker

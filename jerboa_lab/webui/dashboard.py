@@ -7,12 +7,17 @@ rows exist (with a feed that hands on batches, right after the first batch that 
 tick, and drawing its provisional newest rows too, so the page shows frames a few ms old), the
 3-D scene only every ``scene_period_s`` or on request (a scene message costs
 the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
-a second and the analysis panels every ``analysis_period_s``. Each tick's messages go out as
+a second, the stride table once a stride has ended (checked every ``stride_period_s``) and the
+template figure every ``analysis_period_s``. Each tick's messages go out as
 one batch (``server.atomic()``), so the browser draws them in one frame.
 The alarm banner (:func:`jerboa_lab.webui.views.alarms`: FAULT, e-stop, heartbeat lost, stale
 data, motor temperature, implausible pose, recorder failure) is pinned over every tab and updated
 with the page; the stride table is the session's (:class:`~jerboa_lab.webui.template_panel.
-SessionStrides`), numbered from its first touchdown. The per-browser controls live in
+SessionStrides`), numbered from its first touchdown. The timeline panel
+(:mod:`jerboa_lab.webui.timeline`) pauses, seeks, loops and sets the speed of a replay or of the
+live buffer: the charts, robot and plot builder draw the timeline's position, while the alarms
+and health always read the newest rows. Chart lines break at data gaps (sent as ``null``); every
+chart has uPlot's drag-zoom and a cursor shared by all of them. The per-browser controls live in
 :mod:`jerboa_lab.webui.gains`.
 
 The feed is anything with ``telemetry_window(seconds) -> Telemetry`` and, optionally,
@@ -33,7 +38,8 @@ import numpy as np
 
 from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import Profile
-from jerboa_lab.webui import sagittal, template_panel, views
+from jerboa_lab.webui import events as event_log
+from jerboa_lab.webui import plotbuilder, sagittal, template_panel, timeline, views
 from jerboa_lab.webui.app import LabApp
 
 log = logging.getLogger(__name__)
@@ -103,6 +109,28 @@ def alarm_banner_html(lines: list[str]) -> str:
     )
 
 
+def status_banner(st: timeline.TimelineState | None, age_s: float | None) -> str:
+    """The Live tab's one-line banner: what the page shows, truthfully.
+
+    ``age_s``: seconds since the newest frame arrived (None: no frame yet). Older than
+    :data:`views.STALE_AFTER_S`: **STALE**. Otherwise **live** (with the timeline's pause or
+    review of the buffer), or for a replay **replay** / **replay · paused** / **end of
+    replay** / **replay · press Play**, per the timeline ``st``.
+    """
+    if age_s is None or age_s > views.STALE_AFTER_S:
+        age = "" if age_s is None else f" for {age_s:.1f} s"
+        return f"### ⚠ STALE — no data{age}"
+    if st is None or st.live:
+        if st is None or st.following:
+            return "**live**"
+        return "**live** · charts paused" if not st.playing else "**live** · reviewing the buffer"
+    if not st.started:
+        return "**replay** · press Play"
+    if st.at_end:
+        return "**end of replay**"
+    return f"**replay** ×{st.speed:g}" if st.playing else "**replay · paused**"
+
+
 def _clock_html(text: str) -> str:
     return f'<div style="font-size:12px;color:#555;padding:0 12px 8px">{text}</div>'
 
@@ -121,8 +149,11 @@ class Dashboard:
         max_points: int = 440,
         scene_period_s: float = 30.0,
         overlay: Any = None,
+        layouts_dir: Any = None,
+        layout: Any = None,
         analysis_period_s: float = 2.0,
         analysis_window_s: float = 20.0,
+        stride_period_s: float = 0.05,
     ) -> None:
         self.app = app
         self.feed = feed
@@ -135,11 +166,13 @@ class Dashboard:
         self.overlay = overlay
         self.analysis_period_s = analysis_period_s
         self.analysis_window_s = analysis_window_s
+        self.stride_period_s = stride_period_s  # how often the stride table looks for a stride
         self.updates = 0  # page updates pushed (benchmarks read it)
         self.last_gain_change_t: float | None = None  # telemetry seconds of the last change
         self.trial: dict[str, Any] | None = None
         self.events: list[tuple[str, dict[str, Any]]] = []
-        self.session_strides = template_panel.SessionStrides()
+        self.live_strides = template_panel.LiveStrides(profile)
+        self.session_strides = self.live_strides.session
         self.alarm_lines: list[str] = []
         self._stats: Any = None
         self._stop = threading.Event()
@@ -147,10 +180,24 @@ class Dashboard:
         self._last_health = 0.0
         self._stale: bool | None = None
         self._plotted_t: float | None = None  # newest sample time already on the charts
+        # The timeline (timeline.py): a replay's own clock, or one over the live buffer that
+        # follows the newest sample until paused or moved. _review: the kept rows (views)
+        # drawn while the live timeline is away from the live edge; _drawn_key: what is drawn.
+        self.timeline: timeline.Timeline = getattr(feed, "timeline", None) or timeline.Timeline(
+            live=True
+        )
+        self._review: Any = None
+        self._drawn_key: tuple | None = None
         self._fresh = threading.Event()  # set by the feed's batch tap: new frames are in
         self._tapped = False
+        # the Events tab and the markers on the Live and Plots charts (events.py); layouts:
+        # plotbuilder.py
+        self.event_log = event_log.EventLog(units=event_log.gain_units(profile))
+        self._layouts = (layouts_dir, layout)
         self._build()
         app.alarms = self.current_alarms
+        # a replay waiting for its first browser starts when one connects
+        app.on_trusted_client(lambda _client: self.timeline.on_client())
         if app.control is not None:  # markers need a token, and a live session to mark
             app.on_trusted_client(self._build_client_markers)
             app.control.on_event(self._on_control_event)
@@ -183,6 +230,9 @@ class Dashboard:
             )
             self.scene_button = gui.add_button("Refresh 3-D view")
             self.scene_button.on_click(lambda _e: self.request_scene())
+            self.timeline_controls = timeline.TimelineControls(
+                gui, self.timeline, window_s=self.window_s, on_window=self.set_window
+            )
             self.plots: dict[str, Any] = {}
             for key, (title, series) in PLOTS.items():
                 self.plots[key] = self._uplot(gui, title, series)
@@ -208,6 +258,19 @@ class Dashboard:
             self.tuning_md = gui.add_markdown("*no gain change yet*")
         with panel.add_tab("Health"):
             self.health_md = gui.add_markdown("*waiting for data…*")
+        with panel.add_tab("Plots"):
+            self.plot_builder = plotbuilder.PlotBuilder(
+                gui,
+                layouts_dir=self._layouts[0],
+                layout=self._layouts[1],
+                events=self.event_log,
+                strides=self.session_strides,
+            )
+        with panel.add_tab("Events"):
+            robot = event_log.RobotEvents(
+                gains=self.app.control is None, units=self.event_log.units
+            )
+            self.events_view = event_log.EventsView(gui, self.event_log, robot)
         self.panel = panel
         panel.dock_left()
         panel.set_width(520)
@@ -219,14 +282,43 @@ class Dashboard:
 
     def _uplot(self, gui: Any, title: str, series: list[tuple[str, dict]]) -> Any:
         n = len(series)
-        data = (np.zeros(2), *(np.zeros(2) for _ in range(n)), np.zeros(2))
-        cfg = ({"label": "t (s)"}, *(s for _, s in series), STANCE_SERIES)
-        # A fixed x range (seconds before now): the client then skips its re-scaling pass, which
-        # would redraw each chart a second time per data push.
-        scales = {**STANCE_SCALE, "x": {"time": False, "range": (-self.window_s, 0.0)}}
-        return gui.add_uplot(
-            data, cfg, title=title, aspect=2.4, scales=scales, legend={"show": True}
+        markers = event_log.marker_config()  # the session's events as vertical lines
+        data = (
+            np.zeros(2),
+            *(np.zeros(2) for _ in range(n)),
+            np.zeros(2),
+            *(np.full(2, event_log.MARKER_BASE) for _ in markers),
         )
+        cfg = ({"label": "t − t_newest (s)"}, *(s for _, s in series), STANCE_SERIES, *markers)
+        # A fixed x range (seconds before the newest drawn sample): the client then skips its
+        # re-scaling pass, which would redraw each chart a second time per data push, and keeps
+        # a drag-zoom across data pushes (double-click resets it). The cursor is synchronised
+        # across the charts: the legends read every chart at the same time.
+        return gui.add_uplot(
+            data,
+            cfg,
+            title=title,
+            aspect=2.4,
+            scales=self._scales(),
+            legend={"show": True},
+            cursor={"sync": {"key": "jerboa-live"}, "drag": {"x": True, "y": False}},
+        )
+
+    def _scales(self) -> dict[str, Any]:
+        return {
+            **STANCE_SCALE,
+            **event_log.MARKER_SCALE,
+            "x": {"time": False, "range": (-self.window_s, 0.0)},
+        }
+
+    def set_window(self, window_s: float) -> None:
+        """Show ``window_s`` seconds on the time-series charts (the timeline's zoom out)."""
+        if not (math.isfinite(window_s) and window_s > 0):
+            return
+        self.window_s = float(window_s)
+        for plot in self.plots.values():
+            plot.scales = self._scales()
+        self._drawn_key = None  # redraw at the next update
 
     def _scene(self, scene: Any) -> None:
         p = self.profile.robot
@@ -235,7 +327,9 @@ class Dashboard:
         self.ticks = scene.add_line_segments(
             "/ground_ticks", self._ticks(0.0), (150, 150, 150), thickness=0.003
         )
-        self.body = scene.add_box("/robot/body", (60, 90, 160), BODY_DIMS, position=(0, 0, 0.15))
+        self.body_box = scene.add_box(
+            "/robot/body", (60, 90, 160), BODY_DIMS, position=(0, 0, 0.15)
+        )
         seg = np.zeros((1, 2, 3), np.float32)
         self.leg = scene.add_line_segments("/robot_leg", seg, (30, 30, 30), thickness=0.008)
         self.tail = scene.add_line_segments("/robot_tail", seg, (200, 120, 0), thickness=0.006)
@@ -299,6 +393,7 @@ class Dashboard:
         elif kind == "trial_stop":
             self.trial = None
         self.events.append((kind, payload))
+        self.event_log.record(kind, payload, event_log.feed_t0_unix(self.feed))
         writer = getattr(self.feed, "write_event", None)
         if writer is not None:
             try:
@@ -346,10 +441,16 @@ class Dashboard:
             self._thread.join(timeout=2.0)
 
     def _analysis_loop(self) -> None:
-        """The slow panels (analysis, figure, stride table), off the page-update thread."""
-        while not self._stop.wait(self.analysis_period_s):
+        """The analysis panels, off the page-update thread: the stride table after every stride
+        (a check every ``stride_period_s``), the figure every ``analysis_period_s``."""
+        next_figure = time.monotonic() + self.analysis_period_s
+        while not self._stop.wait(self.stride_period_s):
             try:
-                self._update_analysis()
+                if time.monotonic() >= next_figure:
+                    next_figure = time.monotonic() + self.analysis_period_s
+                    self._update_analysis()
+                else:
+                    self._update_strides()
             except Exception:
                 log.exception("analysis panel update failed")
 
@@ -406,10 +507,14 @@ class Dashboard:
         final = tel.slice(0, len(tel) - n_prov) if n_prov else tel
         newest = views.newest_unix(tel)
         stale = newest is None or now - newest > views.STALE_AFTER_S
+        # what the timeline shows: tel itself at the live edge (staleness, alarms, health and
+        # the overlay always read the newest rows, whatever is drawn)
+        view = self._drawn(tel, span)
+        key = (float(view.t[-1]), len(view)) if len(view) else None
         srv = self.app.web.viser
         # Only new rows (or a change of staleness) are worth a message: an unchanged chart or
-        # robot costs the browser a redraw all the same.
-        redraw = len(tel) > 0 and (newest != self._plotted_t or stale != self._stale)
+        # robot costs the browser a redraw all the same (a paused timeline sends nothing).
+        redraw = key is not None and (key != self._drawn_key or stale != self._stale)
         with srv.atomic():  # one batch of messages per tick, drawn in one browser frame
             if redraw:
                 # The 3-D view is the costly part of a browser frame (each scene message starts
@@ -419,20 +524,26 @@ class Dashboard:
                 mono = time.monotonic()
                 if mono - self._scene_t >= self.scene_period_s or stale != self._stale:
                     self._scene_t = mono
-                    self._update_scene(tel, stale)
+                    self._update_scene(view, stale)
                 self._plotted_t = newest
-                self._update_robot(tel, stale)
-                self._update_plots(tel)
+                self._drawn_key = key
+                self._update_robot(view, stale)
+                self._update_plots(view)
+                self.plot_builder.update(view)
                 self.updates += 1
+                shown = views.newest_unix(view)
                 self.clock_html.content = _clock_html(
-                    f"newest frame: {newest:.3f} (unix s) · page update {self.updates} · "
-                    f"{1000 * (time.time() - newest):.0f} ms old when sent"
+                    views.clock_text(
+                        shown, float(view.t[-1]), self.updates, 1000 * (time.time() - shown)
+                    )
                 )
-            if stale != self._stale or stale:
-                self._stale = stale
-                age = "" if newest is None else f" for {now - newest:.1f} s"
-                self.stale_md.content = f"### ⚠ STALE — no data{age}" if stale else "**live**"
+            self.timeline_controls.refresh(self._tl_state, key[0] if key else None)
+            self._stale = stale
+            banner = status_banner(self._tl_state, None if newest is None else now - newest)
+            if banner != self.stale_md.content:  # a markdown change costs the browser ms
+                self.stale_md.content = banner
             self._update_alarms(tel if len(tel) else final, now)
+            self.events_view.update(self.feed)  # the feed's newest rows, not the charts'
         if redraw:
             srv.flush()  # send the batch now, not at the end of viser's 16 ms send window
         if now - self._last_health >= 0.5:
@@ -472,9 +583,9 @@ class Dashboard:
             return
         d = views.robot_drawing(row, self.profile)
         z = d.hip[1]
-        self.body.position = (0.0, 0.0, z)
-        self.body.wxyz = views.quat_pitch(d.pitch_rad)
-        self.body.color = (150, 150, 150) if stale else (60, 90, 160)
+        self.body_box.position = (0.0, 0.0, z)
+        self.body_box.wxyz = views.quat_pitch(d.pitch_rad)
+        self.body_box.color = (150, 150, 150) if stale else (60, 90, 160)
         self.leg.points = np.array([[[0.0, 0.0, z], [d.toe[0], 0.0, d.toe[1]]]], np.float32)
         self.tail.points = np.array(
             [[[0.0, 0.0, z], [d.tail_tip[0], 0.0, d.tail_tip[1]]]], np.float32
@@ -482,17 +593,15 @@ class Dashboard:
         self.tail_mass.position = (d.tail_tip[0], 0.0, d.tail_tip[1])
         x_now = row["x_m"]
         self.ticks.points = self._ticks(x_now if math.isfinite(x_now) else 0.0)
-        t = tel.t
-        i0 = int(np.searchsorted(t, t[-1] - TRACE_S))
-        idx = i0 + views.decimate_index(len(t) - i0, 300)
-        xs = tel.columns["x_m"][idx] - x_now
-        zs = tel.columns["z_m"][idx]
-        ok = np.isfinite(xs) & np.isfinite(zs)
-        xs, zs = xs[ok], zs[ok]
-        if xs.size >= 2:
-            pts = np.zeros((xs.size - 1, 2, 3), np.float32)
-            pts[:, 0, 0], pts[:, 0, 2] = xs[:-1], zs[:-1]
-            pts[:, 1, 0], pts[:, 1, 2] = xs[1:], zs[1:]
+        tr = self._hip_trace(tel, 300)
+        xs, zs = tr[:, 0] - x_now, tr[:, 1]
+        # segments between neighbouring known samples only: none across a gap
+        seg = np.isfinite(xs[:-1] + zs[:-1] + xs[1:] + zs[1:])
+        if seg.any():
+            a, b = np.flatnonzero(seg), np.flatnonzero(seg) + 1
+            pts = np.zeros((a.size, 2, 3), np.float32)
+            pts[:, 0, 0], pts[:, 0, 2] = xs[a], zs[a]
+            pts[:, 1, 0], pts[:, 1, 2] = xs[b], zs[b]
             self.trace.points = pts
         if self.overlay is not None:
             ghost = self.overlay.ghost(tel)
@@ -515,44 +624,115 @@ class Dashboard:
         row = views.last_row(tel)
         if row is None:
             return
-        t = tel.t
-        i0 = int(np.searchsorted(t, t[-1] - TRACE_S))
-        idx = i0 + views.decimate_index(len(t) - i0, 240)
-        trace = np.column_stack([tel.columns["x_m"][idx], tel.columns["z_m"][idx]])
+        trace = self._hip_trace(tel, 240)
         ghost = self.overlay.ghost(tel) if self.overlay is not None else None
         self.robot_html.content = sagittal.sagittal_svg(
             row, self.profile, trace_xz=trace, ghost=ghost, stale=stale
         )
 
+    @staticmethod
+    def _hip_trace(tel: Any, max_points: int) -> np.ndarray:
+        """The hip's path over the last ``TRACE_S`` as (n, 2) x, z, NaN rows at the data gaps
+        (sagittal.hip_trace: the drawing breaks there, as the charts do)."""
+        t = tel.t
+        i0 = int(np.searchsorted(t, t[-1] - TRACE_S))
+        c = tel.columns
+        gap_s = timeline.GAP_PERIODS / (tel.meta.rate_hz or 500.0)
+        return sagittal.hip_trace(t[i0:], c["x_m"][i0:], c["z_m"][i0:], max_points, gap_s)
+
+    def _drawn(self, tel: Any, span: float) -> Any:
+        """The rows the charts and the robot show, per the timeline.
+
+        A replay positions its own rows (the feed reads the same timeline): ``tel``. Live:
+        ``tel`` while following the newest sample; paused or reviewing, the ``span`` up to the
+        timeline's position out of the kept rows (views of the live buffer, taken again when
+        the timeline is moved, when playback runs past them, and each second while following).
+        """
+        tl = self.timeline
+        if not tl.live or not len(tel):
+            self._tl_state = tl.state()  # a replay feed set its extent when it was read
+            return tel
+        mono = time.monotonic()
+        kept = self._review
+        if (
+            kept is None
+            or not len(kept)
+            or self._review_gen != tl.generation
+            or (tl.following and mono - self._review_at > 1.0)
+        ):
+            kept = self._take_review(mono)
+        newest_t = float(tel.t[-1])
+        st = tl.state(float(kept.t[0]) if len(kept) else newest_t, newest_t)
+        self._tl_state = st
+        if st.following or not len(kept):  # (no final rows yet: nothing to hold)
+            return tel
+        if st.position_s > float(kept.t[-1]):
+            kept = self._take_review(mono)
+        ts = kept.t
+        i1 = int(np.searchsorted(ts, st.position_s, side="right"))
+        i0 = int(np.searchsorted(ts, st.position_s - span, side="left"))
+        return kept.slice(i0, max(i0, i1))
+
+    def _take_review(self, mono: float) -> Any:
+        self._review = self.feed.telemetry_window(None)
+        self._review_at = mono
+        self._review_gen = self.timeline.generation
+        return self._review
+
+    _review_at = -math.inf
+    _review_gen = -1
+    _tl_state: timeline.TimelineState | None = None
+
     def _update_plots(self, tel: Any) -> None:
-        s = views.time_series(tel, self.window_s, self.max_points)
-        if not s:
+        # every sample of the window (no decimation yet), then min/max decimation that keeps
+        # the gaps as breaks in the lines (timeline.chart_series; NaN is sent as null)
+        raw = views.time_series(tel, self.window_s, 1 << 62)
+        if not raw:
             return
+        x = raw.pop("t")
+        gap_s = timeline.GAP_PERIODS / (tel.meta.rate_hz or 500.0)
+        xs, s = timeline.chart_series(x, raw, self.max_points, gap_s)
+        # the event log's markers (gain changes, trials, arm/e-stop/faults) at their times
+        markers = event_log.marker_series(xs, float(tel.t[-1]), self.event_log)
         for key, (_title, series) in PLOTS.items():
-            self.plots[key].data = (s["t"], *(s[k] for k, _ in series), s["stance"])
+            timeline.push_uplot(
+                self.plots[key], (xs, *(s[k] for k, _ in series), s["stance"], *markers)
+            )
+
+    def _update_strides(self, *, force: bool = False) -> None:
+        """The session's stride table (numbered from its first touchdown, each row listed once
+        the next touchdown is in) and the before/after statistics, when a stride has ended."""
+        done = self.live_strides.analyses
+        try:
+            table = self.live_strides.update(self.feed, force=force)
+        except Exception as e:  # too little data, a fall... the panel says so, the page lives on
+            self.strides_md.content = f"*analysis unavailable: {e}*"
+            return
+        if self.live_strides.analyses == done:
+            return
+        self.strides_md.content = "**Last strides**\n\n" + views.stride_table_markdown(table)
+        gains = template_panel.gains_in_force(self.feed.telemetry_window(0.5), self.profile)
+        t_change = self.last_gain_change_t
+        if t_change is None:  # no change made here (a replay): the robot's reported gains
+            t_change = views.last_gain_change_t(table)
+        self.tuning_md.content = "**Before / after the last gain change**\n\n" + views.before_after(
+            table, t_change, gains.get("xdot_star")
+        )
 
     def _update_analysis(self) -> None:
+        """The stride table if due, then the template figure of ``analysis_window_s``."""
+        self._update_strides()
         tel = self.feed.telemetry_window(self.analysis_window_s)
         if len(tel) < 200:
             return
         try:
             result = template_panel.analyse(tel, self.profile)
-        except Exception as e:  # too little data, a fall... the panel says so, the page lives on
-            self.strides_md.content = f"*analysis unavailable: {e}*"
+        except Exception as e:  # the stride table says why; the figure keeps its last state
+            log.debug("template figure skipped: %s", e)
             return
         from jerboa_lab.webui.render import render
 
         self.template_img.image = render(template_panel.figure, result)
-        # stride numbers of the session (from its first touchdown), not of this window
-        table = self.session_strides.update(result.table, float(tel.t[0]))
-        self.strides_md.content = "**Last strides**\n\n" + views.stride_table_markdown(table)
-        xdot_star = result.gains.get("xdot_star")
-        t_change = self.last_gain_change_t
-        if t_change is None:  # no change made here (a replay): the robot's reported gains
-            t_change = views.last_gain_change_t(table)
-        self.tuning_md.content = "**Before / after the last gain change**\n\n" + views.before_after(
-            table, t_change, xdot_star
-        )
         if self.overlay is not None:
             err = self.overlay.errors(result.table)
             if err is not None and len(err["stride"]):

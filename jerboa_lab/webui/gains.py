@@ -34,6 +34,15 @@ KILL_SWITCH_NOTE = (
     "Keep a hand on the kill switch whenever the robot is armed."
 )
 LOCKED_NOTE = "Controls are **locked**: enter the control token printed in the terminal."
+NO_ESTOP_NOTE = (
+    "<span style='color:#c00'>**No software e-stop**</span>: this robot's profile has no e-stop "
+    "message (lab.estop), so the lab cannot stop it. **The hardware kill switch is the only stop.**"
+)
+READ_ONLY_NOTE = (
+    "**Read-only robot**: this profile has no gain set/ack messages (lab.gain_set, lab.gain_ack), "
+    "so gains are not changed from the lab; they are shown as the profile describes them."
+)
+NO_ARM_NOTE = "This profile has no arm message (lab.arm): the robot is not armed from the lab."
 
 _MODE_TEXT = {
     Mode.IDLE: "idle",
@@ -98,7 +107,14 @@ def mode_text(mode: int | None, armed: int | None) -> str:
 
 
 def button_states(
-    *, unlocked: bool, latched: bool, armed_intent: bool, mode: int | None, armed: int | None
+    *,
+    unlocked: bool,
+    latched: bool,
+    armed_intent: bool,
+    mode: int | None,
+    armed: int | None,
+    can_arm: bool = True,
+    can_tune: bool = True,
 ) -> dict[str, bool]:
     """Which controls can succeed now (True = enabled). Only a hint: the server still checks.
 
@@ -106,16 +122,18 @@ def button_states(
     (or an arm intent: the heartbeat is running); Release a latched e-stop; Apply and Leap an
     armed robot (the firmware rejects gains while disarmed or e-stopped) and no latched e-stop.
     Without telemetry the robot's state is unknown and Arm/Disarm/Apply stay enabled (the
-    robot's answer says what happened). Everything but the E-STOP needs the token.
+    robot's answer says what happened). Everything but the E-STOP needs the token. A profile
+    without an arm message (``can_arm`` False) or gain messages (``can_tune`` False) keeps
+    those controls disabled.
     """
     known = mode is not None and mode >= 0 and armed is not None
     robot_armed = known and int(armed) == 1 and mode not in (Mode.FAULT, Mode.ESTOPPED)
     return {
-        "arm": unlocked and not latched and not (known and robot_armed),
-        "disarm": unlocked and (armed_intent or not known or robot_armed),
+        "arm": can_arm and unlocked and not latched and not (known and robot_armed),
+        "disarm": can_arm and unlocked and (armed_intent or not known or robot_armed),
         "release": unlocked and latched,
-        "gains": unlocked and not latched and (not known or robot_armed),
-        "entries": unlocked,
+        "gains": can_tune and unlocked and not latched and (not known or robot_armed),
+        "entries": can_tune and unlocked,
         "presets": unlocked,
     }
 
@@ -165,6 +183,7 @@ class ClientControls:
         self._lock = threading.Lock()
         self.last_results: dict[str, GainResult] = {}
         self.closed = False  # set when the browser tab disconnects: no more UI writes
+        self._leap_sent = False  # a Leap the robot has not yet reported spent
         self._build()
 
     # ------------------------------------------------------------------ identity
@@ -178,23 +197,33 @@ class ClientControls:
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
         gui = self.client.gui
+        estop_msg = self.profile.lab.estop
         self.estop_button = gui.add_button(
             ESTOP_LABEL,
             color="red",
             icon=None,
             order=0.0,
-            hint="Sends EStop at 10 Hz until released",
+            # without an e-stop message the button stays disabled: a red button that stops
+            # nothing must not look like one that does (ControlPath.estop refuses anyway)
+            disabled=not self.control.estop_available,
+            hint=f"Sends {estop_msg} at 10 Hz until released"
+            if estop_msg
+            else "No e-stop message in this profile: use the hardware kill switch",
         )
         self.estop_button.on_click(lambda _e: self._estop())
         # Pinned to the viewport: the panel scrolls with the gain list, the E-STOP must not.
         gui.add_html(estop_pin_css(self.estop_button._impl.uuid), order=0.05)
         self.status_md = gui.add_markdown("Robot: *no data*", order=0.1)
+        if not self.control.estop_available:
+            gui.add_markdown(NO_ESTOP_NOTE, order=0.15)
         gui.add_markdown(KILL_SWITCH_NOTE, order=0.2)
         with gui.add_folder("Control", order=1.0):
             self.lock_md = gui.add_markdown(LOCKED_NOTE)
             self.token_text = gui.add_text("Token", "", hint="printed in the terminal")
             self.unlock_button = gui.add_button("Unlock")
             self.unlock_button.on_click(lambda _e: self._unlock())
+            if not self.control.can_arm:
+                gui.add_markdown(NO_ARM_NOTE)
             self.arm_button = gui.add_button("Arm", color="green", disabled=True)
             self.arm_button.on_click(lambda _e: self._arm(True))
             self.disarm_button = gui.add_button("Disarm", disabled=True)
@@ -209,11 +238,13 @@ class ClientControls:
         self.in_force_md: dict[str, Any] = {}
         with gui.add_folder("Gains", order=2.0):
             # envelope warnings about the gains (``gain_warnings``): empty while none
+            if not self.control.can_tune:
+                gui.add_markdown(READ_ONLY_NOTE)
             self.warnings_md = gui.add_markdown("")
             for name, spec in self.profile.gains.items():
                 self._add_gain(gui, name, spec)
             self.leap_button = gui.add_button("Leap (next stride)", color="orange", disabled=True)
-            self.leap_button.on_click(lambda _e: self._apply("leap"))
+            self.leap_button.on_click(lambda _e: self._leap())
             self.preset_path = gui.add_text("Preset file", "gains.json", disabled=True)
             self.save_button = gui.add_button("Save preset", disabled=True)
             self.save_button.on_click(lambda _e: self._save_preset())
@@ -397,6 +428,28 @@ class ClientControls:
         self.refresh()
         return result
 
+    def _leap(self) -> GainResult | None:
+        """The one-shot "Leap (next stride)": one guarded GainSet of the typed angle (token,
+        e-stop, rate limit, the robot's armed check and the session log, as every Apply). The
+        robot adds it to its next touchdown angle and resets it to 0 there itself, with a
+        GainReport (the profile's leap is one-shot): the panel sends no reset of its own, which
+        could reach the robot before that touchdown and cancel the leap."""
+        v = parse_number(self.numbers["leap"].value)
+        if self.unlocked and (v is None or not v > 0):
+            self._say(
+                "Leap: **nothing sent** — type the extra touchdown angle (rad, above 0) in "
+                "*leap exact* first"
+            )
+            return None
+        result = self._apply("leap")
+        if result.outcome in (Outcome.APPLIED, Outcome.CLAMPED):
+            self._leap_sent = True
+            self._say(
+                f"Leap {result.value_in_force:g} rad **sent**: the robot adds it to the next "
+                "touchdown angle, then resets it to 0 (one stride)."
+            )
+        return result
+
     def _save_preset(self) -> None:
         if not self.unlocked:
             self._say("Refused: " + LOCKED_NOTE)
@@ -448,6 +501,8 @@ class ClientControls:
                 armed_intent=self.control.armed_intent,
                 mode=mode,
                 armed=armed,
+                can_arm=self.control.can_arm,
+                can_tune=self.control.can_tune,
             )
         )
         confirmed = self.control.confirmed_gains()
@@ -471,6 +526,10 @@ class ClientControls:
                 self._show_check(
                     name, f"last Apply: no answer within 200 ms, then in force: {v:g} {unit}"
                 )
+
+        if self._leap_sent and confirmed.get("leap") == 0.0:
+            self._leap_sent = False  # the robot's GainReport: spent at the touchdown
+            self._show_check("leap", "last Leap: spent at the touchdown (the robot reports 0)")
 
     def _set_enabled(self, states: Mapping[str, bool]) -> None:
         widgets: dict[str, list[Any]] = {

@@ -1,18 +1,24 @@
-"""A recording played through the dashboard, at ``speed`` times real time.
+"""A recording played through the dashboard: paused, sought, looped, at any speed.
 
 :class:`ReplayFeed` has the live source's reading surface (``telemetry_window``, ``stats``) over a
-telemetry table converted once from the recording; the newest sample is "now", so the page
-behaves as it does live, and goes stale when the replay has finished.
+telemetry table converted once from the recording, positioned by a
+:class:`~jerboa_lab.webui.timeline.Timeline` (``feed.timeline``, driven by the dashboard's
+timeline panel). The newest sample up to the position is "now", so the page behaves as it does
+live; at the end it stays on the last frame (or starts over with ``loop``), never stale.
 """
 
 from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from jerboa_lab.errors import ConfigError
+from jerboa_lab.webui.timeline import Start, Timeline
 
 
 def load_recording_telemetry(path: str | Path, profile: Any = None) -> tuple[Any, Any]:
@@ -33,36 +39,64 @@ def load_recording_telemetry(path: str | Path, profile: Any = None) -> tuple[Any
 
 
 class ReplayFeed:
-    """Plays a telemetry table back against the wall clock."""
+    """Plays a telemetry table back against the wall clock, positioned by a :class:`Timeline`.
 
-    def __init__(self, tel: Any, *, speed: float = 1.0, label: str = "replay") -> None:
+    ``start``: ``"now"`` plays at once; ``"connect"`` when the first browser connects (the
+    dashboard calls ``timeline.on_client()``; ``dashboard --replay`` does this, so a short file
+    is not over before the page has loaded); ``"paused"`` on Play. ``loop`` starts over at the
+    end; without it the replay stops on its last frame (the page says "end of replay").
+    """
+
+    def __init__(
+        self,
+        tel: Any,
+        *,
+        speed: float = 1.0,
+        label: str = "replay",
+        loop: bool = False,
+        start: Start = "now",
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if not speed > 0:
             raise ConfigError(f"--speed {speed}: must be positive")
         self.tel = tel
-        self.speed = float(speed)
         self.label = label
-        self._w0 = time.time()
+        self.timeline = Timeline(live=False, speed=speed, loop=loop, start=start, clock=clock)
         self._t_first = float(tel.t[0]) if len(tel) else 0.0
+        self._t_last = float(tel.t[-1]) if len(tel) else 0.0
+
+    @property
+    def speed(self) -> float:
+        return self.timeline.speed
 
     @property
     def position_s(self) -> float:
         """Replay time (telemetry seconds) now."""
-        return self._t_first + (time.time() - self._w0) * self.speed
+        return self.timeline.position(self._t_first, self._t_last)
 
     @property
     def finished(self) -> bool:
-        return not len(self.tel) or self.position_s >= float(self.tel.t[-1])
+        """Stopped on the last frame (never, with loop)."""
+        return not len(self.tel) or self.timeline.state(self._t_first, self._t_last).at_end
 
     def telemetry_window(self, seconds: float | None = None) -> Any:
-        t = self.position_s
+        """The rows of the ``seconds`` up to the position (all rows up to it if None).
+
+        Sample times map onto the wall clock so that the newest row is "now" while playing
+        (its age is only the replay's sample spacing), and also while paused or ended: a
+        replay that stands still is not stale data.
+        """
+        st = self.timeline.state(self._t_first, self._t_last)
+        t = st.position_s
+        ts = self.tel.t
+        i1 = int(np.searchsorted(ts, t, side="right"))
         span = seconds if seconds is not None else t - self._t_first
-        part = self.tel.window(t - span, t)
+        i0 = int(np.searchsorted(ts, t - span, side="left"))
+        part = self.tel.slice(i0, max(i0, i1))
         meta = copy.copy(part.meta)
         if len(part):
-            # Sample times map onto the wall clock so that the newest sample is "now" while
-            # playing (and ages once the replay is over).
             newest = float(part.t[-1])
-            lag = (t - newest) / self.speed
+            lag = (t - newest) / st.speed if st.playing else 0.0
             meta.t0_unix = time.time() - lag - newest
         part.meta = meta
         return part

@@ -8,7 +8,8 @@ in the GUI panel is a plain DOM update drawn with the charts in the same frame.
 The drawing follows :func:`jerboa_lab.webui.views.robot_drawing` (x forward to the right, z up,
 seen from the robot's right side, angles CCW positive), in a frame that moves with the hip's x:
 the hip is always at x = 0 and the ground ticks and the hip's trace slide back as it advances.
-No viser here: text out, tested by reading the coordinates back.
+No viser here: text out, tested by reading the coordinates back. The hip's trace breaks at
+data gaps (:func:`hip_trace`), as the charts' lines do: a polyline per run of known samples.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jerboa_lab.model.profile import Profile
-from jerboa_lab.webui.views import robot_drawing
+from jerboa_lab.webui.views import decimate_index, robot_drawing
 
 BODY_LENGTH_M = 0.21
 BODY_HEIGHT_M = 0.10
@@ -86,6 +87,37 @@ def _line(view: SagittalView, a: tuple, b: tuple, ident: str, stroke: str, width
     )
 
 
+def hip_trace(
+    t: np.ndarray, x: np.ndarray, z: np.ndarray, max_points: int, gap_s: float
+) -> np.ndarray:
+    """The hip's path as (n, 2) x, z for :func:`sagittal_svg`, a NaN row at each data gap.
+
+    Evenly decimated to about ``max_points`` (x and z stay paired: no min/max per series), with
+    the break points of :func:`jerboa_lab.webui.timeline.gap_breaks` merged in by time, so a
+    gap (a run of unknown samples, or a jump of ``t`` longer than ``gap_s``) is never joined
+    across, however short it is next to the decimation step.
+    """
+    from jerboa_lab.webui.timeline import gap_breaks  # (timeline imports the views too)
+
+    t, x, z = (np.asarray(a, np.float64) for a in (t, x, z))
+    idx = decimate_index(len(t), max_points)
+    tb, yb = gap_breaks(t, {"x": x, "z": z}, gap_s)
+    ts = np.concatenate([t[idx], tb])
+    xz = np.column_stack([np.concatenate([x[idx], yb["x"]]), np.concatenate([z[idx], yb["z"]])])
+    return xz[np.argsort(ts, kind="stable")]
+
+
+def trace_runs(trace_xz: np.ndarray) -> list[np.ndarray]:
+    """The runs of finite rows of a trace (at least two points each: a line to draw)."""
+    tr = np.asarray(trace_xz, float).reshape(-1, 2)
+    ok = np.isfinite(tr).all(axis=1)
+    if not ok.any():
+        return []
+    d = np.diff(ok.astype(np.int8), prepend=0, append=0)
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return [tr[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True) if b - a >= 2]
+
+
 def ground_ticks(x_now_m: float, view: SagittalView) -> np.ndarray:
     """World x (from the hip) of the ground ticks, fixed to the ground as the hip moves."""
     k0 = math.ceil((x_now_m + view.x_lo_m) / TICK_SPACING_M)
@@ -120,7 +152,8 @@ def sagittal_svg(
     """The robot at one telemetry sample as an SVG element.
 
     ``row`` holds x_m, z_m, theta1_rad, phi1_rad, phi2_rad (one telemetry sample); ``trace_xz``
-    the hip's recent path as (n, 2) absolute x, z; ``ghost`` the simulator's predicted state
+    the hip's recent path as (n, 2) absolute x, z, a row with NaN a break (:func:`hip_trace`),
+    drawn as a ``<g id="trace">`` of polylines; ``ghost`` the simulator's predicted state
     (same keys), drawn in red over the robot. A stale robot is drawn grey and labelled.
     """
     view = view or SagittalView()
@@ -145,16 +178,14 @@ def sagittal_svg(
     depth = TICK_DEPTH_M * view.px_per_m
     path = "".join(f"M{u:.1f} {v_ground:.1f}v{depth:.1f}" for u in np.atleast_1d(u_ticks))
     out.append(f'<path id="ticks" d="{path}" stroke="#969696" stroke-width="1.5" fill="none"/>')
-    # the hip's path over the last seconds
-    if trace_xz is not None and len(trace_xz) >= 2:
-        tr = np.asarray(trace_xz, float)
-        tr = tr[np.isfinite(tr).all(axis=1)]
-        if len(tr) >= 2:
-            rel = np.column_stack([tr[:, 0] - x_now, tr[:, 1]])
-            out.append(
-                f'<polyline id="trace" points="{_pts(view, rel)}" fill="none" '
-                'stroke="#1f77b4" stroke-width="1.5"/>'
-            )
+    # the hip's path over the last seconds: one polyline per run, broken at the gaps (NaN rows)
+    runs = trace_runs(trace_xz) if trace_xz is not None else []
+    if runs:
+        lines = "".join(
+            f'<polyline points="{_pts(view, np.column_stack([r[:, 0] - x_now, r[:, 1]]))}"/>'
+            for r in runs
+        )
+        out.append(f'<g id="trace" fill="none" stroke="#1f77b4" stroke-width="1.5">{lines}</g>')
     # the simulator's ghost
     if ghost is not None:
         g = robot_drawing(ghost, profile)

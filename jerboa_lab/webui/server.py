@@ -124,6 +124,15 @@ def _requests_checked(stats: dict[str, int]) -> Iterator[None]:
             wss.serve = real  # type: ignore[misc]
 
 
+def check_address(host: str, port: int) -> None:
+    """Refuse a port out of range or already taken, before anything is started or written (the
+    commands check it before they create a recording, so a refused port leaves no file)."""
+    if not 0 < port < 65536:
+        raise ConfigError(f"--port {port}: choose a port between 1 and 65535")
+    if not port_free(host, port):
+        raise PortInUseError(host, port)
+
+
 def open_server(
     host: str = DEFAULT_HOST,
     port: int = DEFAULT_PORT,
@@ -135,10 +144,7 @@ def open_server(
     """Start viser on exactly ``host:port`` with the origin guard installed and sharing blocked."""
     import viser
 
-    if not 0 < port < 65536:
-        raise ConfigError(f"--port {port}: choose a port between 1 and 65535")
-    if not port_free(host, port):
-        raise PortInUseError(host, port)
+    check_address(host, port)
     stats: dict[str, int] = {}
     try:
         with _requests_checked(stats):

@@ -35,6 +35,9 @@ class DashboardSession:
     token: str | None = None
     overlay: bool = True
     compare_paths: Sequence[str | Path] = ()
+    compare_only: bool = False
+    """No live data and no replay (``dashboard --compare``): the Compare panel takes the room of
+    the live panel, which starts minimised."""
     simulator: Any = None
     """(SimRequest, Profile) -> Telemetry for Compare's Simulate tab (``cli.simbridge``); None:
     no Simulate tab. The web UI never imports ``sim2d``: the CLI passes the simulator in."""
@@ -43,6 +46,10 @@ class DashboardSession:
     full_model: Any = None
     """(stride table, Profile) -> {body: maps} for Compare's full-model verdict column."""
     label: str = "Jerboa Lab"
+    layouts_dir: str | Path | None = None
+    """Where the Plots tab saves and finds layouts (None: ~/.config/jerboa-lab/layouts)."""
+    layout: Any = None
+    """A :class:`~jerboa_lab.webui.layouts.Layout` the Plots tab starts with (``--layout``)."""
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def start(self) -> DashboardSession:
@@ -76,7 +83,14 @@ class DashboardSession:
                 self.profile, holder["dash"].body() if "dash" in holder else None, gains
             )
             ov = Overlay(self.profile, self.predictor) if self.overlay and self.predictor else None
-            self.dashboard = Dashboard(self.app, self.feed, self.profile, overlay=ov)
+            self.dashboard = Dashboard(
+                self.app,
+                self.feed,
+                self.profile,
+                overlay=ov,
+                layouts_dir=self.layouts_dir,
+                layout=self.layout,
+            )
             self.closers.append(self.dashboard.stop)  # safe before start: stops what started
             holder["dash"] = self.dashboard
             if self.control is None:
@@ -87,10 +101,15 @@ class DashboardSession:
             from jerboa_lab.webui.compare import CompareView
 
             self.compare = CompareView(
-                self.app, self.profile, paths=self.compare_paths,
+                self.app,
+                self.profile,
+                paths=self.compare_paths,
                 simulate=self.simulator,
                 full_model=self.full_model,
+                primary=self.compare_only,
             )
+            if self.compare_only:
+                self.dashboard.panel.minimize()
             self.closers.append(self.compare.stop)
             self.dashboard.start()
         except BaseException:  # Ctrl-C during start too: never leave the server listening
@@ -99,11 +118,13 @@ class DashboardSession:
         return self
 
     def arm_locally(self) -> None:
-        """Arm the robot as the app itself (the demo's simulated robot only)."""
+        """Arm the robot as the app itself (the demo's simulated robot only); nothing for a
+        profile without an arm message (the simulated robot then runs as it starts)."""
         from jerboa_lab.webui.control import Caller
 
         assert self.control is not None
-        self.control.arm(Caller.local(self.web.token))
+        if self.control.can_arm:
+            self.control.arm(Caller.local(self.web.token))
 
     def announce(self, out: TextIO = sys.stdout, extra: Sequence[str] = ()) -> None:
         lines = [

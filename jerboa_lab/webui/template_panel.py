@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from jerboa_lab.model.frames import Mode
 from jerboa_lab.model.profile import GAIN_NAMES, Profile
 
 FIG_SIZE_IN = (6.4, 4.8)
@@ -45,12 +46,10 @@ def gains_in_force(tel: Any, profile: Profile) -> dict[str, float]:
     return out
 
 
-def analyse(tel: Any, profile: Profile) -> TemplateResult:
-    """Run the analysis on a telemetry window (robot events when the mode column has them)."""
+def analyse(tel: Any, profile: Profile, events: str = "kinematic") -> TemplateResult:
+    """Run the analysis on a telemetry window."""
     from jerboa_lab.analysis.strides import analyze
 
-    mode = tel.columns.get("mode")
-    events = "robot" if mode is not None and np.any(mode == 1) else "kinematic"
     sa = analyze(tel, profile, events=events)
     gains = gains_in_force(tel, profile)
     omega = profile.leg.omega_radps
@@ -175,14 +174,28 @@ class SessionStrides:
     def __len__(self) -> int:
         return 0 if self.table is None else len(self.table)
 
-    def update(self, window: Any, t_window_start: float) -> Any:
+    @property
+    def last_td(self) -> float | None:
+        """The newest touchdown listed (the ``t_next_td`` of the newest stride): the next
+        stride starts there."""
+        if self.table is None or not len(self.table):
+            return None
+        return float(self.table["t_next_td"].iloc[-1])
+
+    def update(self, window: Any, t_window_start: float, t_newest: float | None = None) -> Any:
         """Merge the stride table of one analysis window (``t_td`` on the session clock);
-        returns the session table."""
+        returns the session table.
+
+        ``t_newest``: the newest sample time of the window; a stride listed for the first time
+        gets it in ``t_listed`` (when its row appeared, on the telemetry clock), which it keeps.
+        """
         import pandas as pd
 
         if window is None or not len(window):
             return self.table
         new = window.sort_values("t_td").reset_index(drop=True)
+        if "t_listed" in new:
+            new = new.drop(columns="t_listed")
         if self._t_start is None:
             self._t_start = t_window_start
         cut = t_window_start > self._t_start  # the window no longer starts at the session's start
@@ -207,7 +220,10 @@ class SessionStrides:
         fresh = np.flatnonzero(~hit)
         numbers[fresh] = self._next + np.arange(fresh.size)
         self._next += int(fresh.size)
-        new = new.assign(stride=numbers)
+        listed = np.full(len(new), np.nan if t_newest is None else float(t_newest))
+        if "t_listed" in old:
+            listed[hit] = old["t_listed"].to_numpy(float)[near[hit]]
+        new = new.assign(stride=numbers, t_listed=listed)
         # the analysed span's touchdowns replace what was there (found again, or no longer found)
         keep = old[old["t_td"] < float(t_new[0]) - self.match_s]
         merged = pd.concat([keep, new], ignore_index=True) if len(keep) else new
@@ -216,3 +232,89 @@ class SessionStrides:
             merged = merged.iloc[-self.max_rows :].reset_index(drop=True)
         self.table = merged
         return merged
+
+
+class LiveStrides:
+    """The live stride table of a session: the analysis (:func:`analyse`, as ``jerboa-lab
+    strides`` runs it) of the newest telemetry, merged into :class:`SessionStrides`.
+
+    :meth:`update` is cheap enough to call after every stride: it analyses ``window_s`` (a few
+    strides), or further back when it was not called for a while (a stalled thread, a burst of
+    frames after a stalled source): the window always starts ``settle_s`` (plus a margin) before
+    the newest touchdown already listed, so no stride is skipped however late the call, up to
+    ``max_span_s``. With the robot's mode in the telemetry, a call does nothing until the robot
+    reports a touchdown after the newest one listed (and ``after_td_s`` of data past it, for the
+    kinematic touchdown's refinement) or ``max_wait_s`` of new data have come in.
+    """
+
+    def __init__(
+        self,
+        profile: Profile,
+        *,
+        window_s: float = 3.0,
+        settle_s: float = 1.0,
+        margin_s: float = 0.1,
+        max_span_s: float = 30.0,
+        after_td_s: float = 0.03,
+        max_wait_s: float = 0.5,
+        events: str = "kinematic",
+    ) -> None:
+        self.profile = profile
+        self.window_s = window_s
+        self.margin_s = margin_s
+        self.max_span_s = max_span_s
+        self.after_td_s = after_td_s
+        self.max_wait_s = max_wait_s
+        self.events = events
+        self.session = SessionStrides(settle_s=settle_s)
+        self.analyses = 0  # analyses run (the cost is per analysis)
+        self._t_analysed: float | None = None  # newest sample of the last analysed window
+
+    @property
+    def table(self) -> Any:
+        return self.session.table
+
+    def _due(self, tel: Any) -> bool:
+        t = tel.t
+        if self._t_analysed is None:
+            return True
+        if t[-1] <= self._t_analysed:
+            return False  # nothing new
+        if t[-1] - self._t_analysed >= self.max_wait_s:
+            return True
+        mode = tel.columns.get("mode")
+        if mode is None or not np.any(mode >= 0):
+            return True  # no robot events to wait for: analyse what is new
+        # a robot touchdown not seen (with after_td_s of data past it) by the last analysis,
+        # nor the touchdown listed last (the robot's is a few ms from the kinematic one)
+        thr = self._t_analysed - self.after_td_s
+        last = self.session.last_td
+        if last is not None:
+            thr = max(thr, last + self.after_td_s)
+        i = max(int(np.searchsorted(t, thr, side="right")) - 1, 0)
+        stance = mode[i:] == Mode.STANCE
+        rises = i + 1 + np.flatnonzero(stance[1:] & ~stance[:-1])
+        rises = rises[t[rises] > thr]
+        return bool(rises.size) and t[-1] - t[rises[0]] >= self.after_td_s
+
+    def update(self, feed: Any, *, force: bool = False) -> Any:
+        """Analyse what is new in ``feed`` (``telemetry_window(seconds)``) if a stride may have
+        ended; returns the session table (None before the first stride)."""
+        tel = feed.telemetry_window(self.window_s)
+        if len(tel) < 2 or not (force or self._due(tel)):
+            return self.table
+        last = self.session.last_td
+        start = self.session._t_start
+        need = last if last is not None else start  # the next stride starts here
+        if need is not None:
+            reach = need - self.session.settle_s - self.margin_s
+            if tel.t[0] > reach:
+                span = min(float(tel.t[-1]) - reach, self.max_span_s)
+                if span > self.window_s:
+                    tel = feed.telemetry_window(span)
+        if len(tel) < 200:
+            return self.table
+        result = analyse(tel, self.profile, self.events)
+        self.analyses += 1
+        self._t_analysed = float(tel.t[-1])
+        return self.session.update(result.table, float(tel.t[0]), float(tel.t[-1]))

@@ -85,6 +85,29 @@ def last_row(tel: Any) -> dict[str, float] | None:
     return {k: float(v[i]) for k, v in tel.columns.items()}
 
 
+def clock_text(newest_unix: float, t_s: float, updates: int, age_ms: float) -> str:
+    """The Live tab's clock line (HTML): the newest frame's local time of day and its session
+    time, not unix seconds. The unix stamp rides along in a visually hidden span, the line the
+    benchmarks and browser tests read (``newest frame: T (unix s) · page update N · M ms old``)."""
+    import html
+
+    local = time.strftime("%H:%M:%S", time.localtime(newest_unix))
+    ms = int((newest_unix % 1.0) * 1000)
+    hidden = (
+        '<span aria-hidden="true" style="position:absolute;width:1px;height:1px;'
+        'overflow:hidden;clip-path:inset(50%);white-space:nowrap">'
+        f"newest frame: {newest_unix:.3f} (unix s) · page update {updates} · "
+        f"{age_ms:.0f} ms old</span>"
+    )
+    return (
+        html.escape(
+            f"Newest frame {local}.{ms:03d} (t = {t_s:.2f} s) · page update {updates} · "
+            f"{age_ms:.0f} ms old when sent"
+        )
+        + hidden
+    )
+
+
 def newest_unix(tel: Any) -> float | None:
     """Absolute time of the newest sample, or None if empty."""
     if not len(tel):
@@ -210,22 +233,12 @@ def lab_sent_messages(profile: Profile) -> frozenset[str]:
     """Messages the DBC says this app sends (EStop, Arm, LabHeartbeat, GainSet).
 
     They are silent on purpose (the heartbeat only while armed, EStop only while latched), so
-    their rolling counter resumes after a pause: a drop count for them would count the pause.
+    their rolling counter resumes after a pause: the accounting counts no drops for them
+    (:func:`jerboa_lab.ingest.accounting.lab_sent_messages`).
     """
-    cached = _LAB_SENT.get(profile.hash)
-    if cached is None:
-        try:
-            cached = frozenset(
-                m.name for m in profile.db.messages if LAB_SENDER in (m.senders or [])
-            )
-        except Exception:  # a profile without a loadable DBC: count everything
-            cached = frozenset()
-        _LAB_SENT[profile.hash] = cached
-    return cached
+    from jerboa_lab.ingest.accounting import lab_sent_messages as sent
 
-
-_LAB_SENT: dict[str, frozenset[str]] = {}
-LAB_SENDER = "LabApp"
+    return sent(profile)
 
 
 def last_seen_text(now: float, last_t: float) -> str:
@@ -247,7 +260,8 @@ def per_id_table(stats: Any, profile: Profile, now: float) -> str:
     for fid in sorted(per_id):
         s = per_id[fid]
         name = getattr(s, "name", "") or "?"
-        drops = "— (sent here, paused on purpose)" if name in lab else str(getattr(s, "dropped", 0))
+        paused = name in lab or getattr(s, "on_demand", False)
+        drops = "— (sent here, paused on purpose)" if paused else str(getattr(s, "dropped", 0))
         seen = last_seen_text(now, getattr(s, "last_t", math.nan))
         rows.append(f"| 0x{fid:03X} | {name} | {drops} | {seen} |")
     return "\n".join(rows)
@@ -461,6 +475,25 @@ STRIDE_TABLE_COLUMNS: tuple[tuple[str, str, str], ...] = (
 """(column, heading with unit, format) of the live stride table."""
 
 
+INVALID_REASONS: dict[str, str] = {
+    "gap": "data gap",
+    "estop": "e-stop",
+    "fault": "fault",
+    "fall": "fall (long stance, hip low or pitched over)",
+    "long_flight": "flight too long",
+    "slip": "toe slipped",
+    "not_ballistic": "flight not ballistic",
+    "gain_change": "gain changed",
+}
+"""Plain words for the stride table's ``reason`` codes (jerboa_lab.analysis.strides)."""
+
+
+def reason_text(reason: Any) -> str:
+    """A stride's ``reason`` (``gap+fall``) in plain words (``data gap, fall (...)``)."""
+    codes = [c for c in str(reason or "").split("+") if c and c != "nan"]
+    return ", ".join(INVALID_REASONS.get(c, c.replace("_", " ")) for c in codes)
+
+
 def stride_table_markdown(strides: Any, n: int = 8) -> str:
     """The last ``n`` strides as a markdown table: headings with units, and for an invalid
     stride the reason it is invalid (the stride table's ``reason``) instead of ``valid False``."""
@@ -480,7 +513,7 @@ def stride_table_markdown(strides: Any, n: int = 8) -> str:
             except (TypeError, ValueError):
                 cells.append(str(v))
         if has_valid:
-            why = str(r.get("reason", "") or "").replace("+", ", ")
+            why = reason_text(r.get("reason", ""))
             cells.append("yes" if bool(r["valid"]) else f"no: {why or 'invalid'}")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join([head, sep, *rows])

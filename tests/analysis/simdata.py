@@ -41,23 +41,34 @@ def sim_log(
     duration_s: float = 8.0,
     state_frames: bool = True,
     schedule: tuple[tuple[float, str, float], ...] = (),
+    profile: str = "jerboa-boom-v1",
 ) -> SimLog:
+    """``profile``: any profile; one whose bus is not the Jerboa's is simulated on the Jerboa's
+    electronics and its frames made through its own DBC and mappings (canbus.simulated_body)."""
     from jerboa_lab.model.convert import frames_to_telemetry
     from jerboa_lab.model.profile import load_profile
-    from jerboa_lab.sim2d.canbus import BusOptions, FrameGenerator, SensorNoise, TickBlock
+    from jerboa_lab.sim2d.canbus import (
+        BusOptions,
+        FrameGenerator,
+        SensorNoise,
+        TickBlock,
+        simulated_body,
+    )
     from jerboa_lab.sim2d.headless import simulate
 
-    prof = load_profile()
+    prof = load_profile(profile)
     from jerboa_lab.model.profile import GAIN_NAMES
 
-    run = simulate(prof, body, duration_s=duration_s, seed=seed, gain_schedule=schedule)
+    run = simulate(
+        simulated_body(prof), body, duration_s=duration_s, seed=seed, gain_schedule=schedule
+    )
     opts = BusOptions(noise=SensorNoise(), drop_fraction=0.01, seed=seed)
     gains = {g: run.firmware[f"gain_{g}"] for g in GAIN_NAMES} if schedule else run.gains
     frames = FrameGenerator(prof, body, options=opts).frames(
         TickBlock.from_simrun(run), gains=gains
     )
-    if not state_frames:
-        frames = frames.take(frames.arb_id != prof.frame_id("ControllerState"))
+    if not state_frames and "mode" in prof.controller:
+        frames = frames.take(frames.arb_id != prof.frame_id(prof.controller["mode"].message))
     tel = frames_to_telemetry(frames, prof)
     gt = run.strides.copy()
     tr, t = run.truth, run.t

@@ -17,15 +17,28 @@ pytestmark = pytest.mark.slow
 BODIES = ["vertical", "point-mass", "planar"]
 
 
-@pytest.mark.parametrize("state_frames", [True, False], ids=["with-state", "no-state"])
+# (profile, ControllerState frames kept): the Jerboa with and without its controller's reports,
+# and the tutorial's ODrive hopper (docs/describe-your-robot.md), whose controller reports none:
+# float32 turns through a 2:1 belt, current in another frame, no counters, big-endian boom counts.
+PROFILES = [
+    pytest.param("jerboa-boom-v1", True, id="with-state"),
+    pytest.param("jerboa-boom-v1", False, id="no-state"),
+    pytest.param("odrive-hopper-v1", False, id="odrive-hopper"),
+]
+
+
+@pytest.mark.parametrize("profile,state_frames", PROFILES)
 @pytest.mark.parametrize("body", BODIES)
-def test_strides_match_ground_truth(body: str, state_frames: bool) -> None:
-    log = sim_log(body, state_frames=state_frames)
+def test_strides_match_ground_truth(body: str, profile: str, state_frames: bool) -> None:
+    """Every profile passes the same stride-by-stride comparison with the same thresholds."""
+    log = sim_log(body, state_frames=state_frames, profile=profile)
     gt = log.truth
     assert len(gt) >= 3, f"the simulator produced only {len(gt)} strides for {body}"
     # The simulator counterweights the chassis so the whole robot's CoM sits at the hip with the
     # tail level: the body CoM is ~20 mm ahead of the hip, which the default profile does not say.
-    params = SegmentParams.from_profile(load_profile(), com_body=tuple(log.run.params.com_offset_m))
+    params = SegmentParams.from_profile(
+        load_profile(profile), com_body=tuple(log.run.params.com_offset_m)
+    )
     tab = analyze(log.tel, params=params).table
     i, j = match(tab, gt)
     assert len(i) == len(tab), "spurious strides"

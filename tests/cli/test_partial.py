@@ -40,9 +40,10 @@ def test_strides_names_the_empty_file_and_exits_2(runs, tmp_path, capsys) -> Non
     inputs = json.loads(pq.read_schema(out).metadata[b"jerboa_lab.inputs"])
     assert [(d["path"].rsplit("/", 1)[-1], d["status"]) for d in inputs] == [
         ("run.mcap", "ok"),
-        ("alien.log", "empty"),
+        ("alien.log", "failed"),  # no frame of the profile: a named failed input (issue 14)
         ("bad.mcap", "failed"),
     ]
+    assert "0x7AB 500" in inputs[1]["error"]  # what the log held, with its count
     assert "not an MCAP" in inputs[2]["error"] and "bad.mcap" not in inputs[2]["error"]
 
 
@@ -53,7 +54,7 @@ def test_dataset_record_names_the_bad_inputs(runs, tmp_path, capsys) -> None:
     assert code == 2
     man = json.loads((ds / "_jerboa_dataset.json").read_text())
     status = {d["path"].rsplit("/", 1)[-1]: d["status"] for d in man["last_write"]["inputs"]}
-    assert status == {"run.mcap": "ok", "alien.log": "empty"}
+    assert status == {"run.mcap": "ok", "alien.log": "failed"}
     assert len(man["partitions"]) == 1
 
 

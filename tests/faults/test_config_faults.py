@@ -129,8 +129,8 @@ CASES = [
          "gains.leap.max", ("required number is missing", "add max = <number> under [gains.leap]")),
     Case("gain-bound-as-table", gain_edit("leap", "max", "{}"), "robot.toml", "gains.leap.max",
          ("must be a number", "dict")),
-    Case("missing-gain-table", toml_edit("[gains.leap]", "[gains.leapx]"), "robot.toml", "gains",
-         ("missing gain", "leap")),
+    Case("misspelt-gain-table", toml_edit("[gains.leap]", "[gains.leapx]"), "robot.toml",
+         "gains.leapx", ("unknown gain", "did you mean leap?")),
     Case("missing-motor-direction", toml_edit("direction = -1\n[motors.tail_a]", "[motors.tail_a]"),
          "robot.toml", "motors.hip_right.direction", ("missing", "-1 for a mirrored motor")),
     # ---- wrong types
@@ -179,8 +179,8 @@ CASES = [
          ("id 4 is used by k_g",)),
     Case("min-above-max", gain_edit("xdot_star", "min", "99.0"), "robot.toml",
          "gains.xdot_star.min", ("min 99.0 > max",)),
-    Case("unknown-motor", toml_edit("[motors.tail_b]", "[motors.tail_c]"), "robot.toml", "motors",
-         ("unknown motor", "tail_c", "expected")),
+    Case("unknown-motor", toml_edit("[motors.tail_b]", "[motors.tail_c]"), "robot.toml",
+         "joints.tail_angle.motors", ("names motor 'tail_b'", "did you mean tail_c?")),
     Case("typo-key", toml_edit("radius_m = 1.2", "radius = 1.2"), "robot.toml", "boom.radius",
          ("unknown key", "did you mean radius_m?")),
     Case("typo-section", toml_edit("[leg]", "[legs]"), "robot.toml", "legs.omega_radps",
@@ -226,9 +226,13 @@ def test_malformed_profile_gives_a_one_line_error(tmp_path, case):
     with pytest.raises(ProfileError) as ei:
         load_profile(spec)
     msg = str(ei.value)
-    assert "\n" not in msg and "\r" not in msg, msg
-    assert msg.isprintable(), msg
-    assert len(msg) < 400, msg
+    # one line per problem: the only one, or a heading and every problem found (issue 14)
+    errors = getattr(ei.value, "errors", [ei.value])
+    assert len(msg.splitlines()) == (1 if len(errors) == 1 else 1 + len(errors)), msg
+    assert "\r" not in msg, msg
+    for line in msg.splitlines():
+        assert line.isprintable(), msg
+        assert len(line) < 400, msg
     named = Path(ei.value.path).name
     assert named == case.file, msg
     assert msg.startswith(str(tmp_path)), msg  # the full path, so the user can open it
@@ -294,7 +298,8 @@ def test_cli_prints_one_line_and_exits_1(tmp_path, case_id):
 )  # fmt: skip
 def test_corrupted_bytes_load_or_fail_in_one_line(which, edits):
     """Random byte corruption of either file: the profile loads (and is then self-consistent) or
-    the error is one ProfileError line naming one of the two files; never another exception."""
+    the error is one ProfileError, each of its problems one line naming one of the two files;
+    never another exception."""
     data = bytearray((TOML if which == "toml" else DBC).encode("utf-8"))
     for pos, byte in edits:
         data[int(pos * len(data))] = byte
@@ -305,9 +310,12 @@ def test_corrupted_bytes_load_or_fail_in_one_line(which, edits):
             prof = load_profile(p)
         except ProfileError as e:
             msg = str(e)
-            assert "\n" not in msg and msg.isprintable(), msg
-            assert Path(e.path).name in ("robot.toml", DBC_NAME), msg
-            assert msg.startswith(d), msg
+            errors = getattr(e, "errors", [e])  # every problem, one line each (issue 14)
+            assert len(msg.splitlines()) == (1 if len(errors) == 1 else 1 + len(errors)), msg
+            for one in errors:
+                assert "\n" not in str(one) and str(one).isprintable(), msg
+                assert Path(one.path).name in ("robot.toml", DBC_NAME), msg
+                assert str(one).startswith(d), msg
         else:
             assert len(prof.gains) >= 8
             assert all(g.min <= g.default <= g.max for g in prof.gains.values())

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jerboa_lab.errors import InputFormatError, ProfileError
+from jerboa_lab.errors import InputFormatError, NoMatchingFramesError, ProfileError
 from jerboa_lab.ingest import load, read_frames
 from jerboa_lab.ingest.accounting import account
 from jerboa_lab.ingest.canlog import read_log, write_log
@@ -95,8 +95,11 @@ def test_issue_1256_has_dbc_ids_with_the_wrong_length(samples, profile):
             m.arbitration_id == arb and m.dlc != profile.codec.by_id[arb].length for m in ref
         )
     assert st.decodable_frames == 0
-    # and the telemetry of such a log has no decoded rows, with the foreign traffic counted
-    tel = load(samples / "issue_1256.asc", profile=profile)
+    # loading such a log is refused, naming the wrong lengths; asked not to check, the table
+    # has no decoded rows, with the foreign traffic counted
+    with pytest.raises(NoMatchingFramesError, match=r"0x011 \d+ \(wrong length for Arm"):
+        load(samples / "issue_1256.asc", profile=profile)
+    tel = load(samples / "issue_1256.asc", profile=profile, require=False)
     assert len(tel) == 0
     assert sum(tel.meta.unknown_ids.values()) == sum(st.unknown_ids.values())
 

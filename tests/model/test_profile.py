@@ -75,7 +75,7 @@ BAD_CASES = [
     ("default = 9.0", "default = 80.0", "gains.k_t.default", "outside"),
     ("id = 7", "id = 6", "gains.leap.id", "used by t_s"),
     ('dbc = "jerboa-boom-v1.dbc"', 'dbc = "missing.dbc"', "profile.dbc", "not found"),
-    ("[gains.leap]", "[gains.leapx]", "gains", "missing gain"),
+    ("[gains.leap]", "[gains.leapx]", "gains.leapx", "did you mean leap?"),
     ("omega_radps = 30.0", "omega_radps = nan", "leg.omega_radps", "finite"),
     (
         "kt_nm_per_a = 0.095",

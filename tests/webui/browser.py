@@ -93,6 +93,14 @@ def browser_page(width: int = 1600, height: int = 1000):
             b.close()
 
 
+def dismiss_notifications(page) -> None:
+    """Close viser's notices (e.g. "Software WebGL rendering detected", shown in the top-left
+    corner by a browser without a GPU), which would take the clicks meant for what is under."""
+    close = page.locator(".mantine-Notification-root button")
+    for i in reversed(range(close.count())):
+        close.nth(i).click()
+
+
 def screenshot(page, name: str) -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     p = ARTIFACTS / f"{name}.png"

@@ -43,11 +43,12 @@ class FakeRobotBus:
     def send(self, name: str, signals: Mapping[str, float]) -> None:
         with self._lock:
             self.sent.append((time.monotonic(), name, dict(signals)))
-        if name == "Arm":
+        lab = self.profile.lab  # the profile's [lab] names, as a robot of that profile has
+        if name == lab.arm:
             self.armed = bool(signals["arm"])
-        elif name == "EStop":
+        elif name == lab.estop:
             self.armed = False
-        elif name == "GainSet" and self.answer:
+        elif name == lab.gain_set and self.answer:
             if self.delay_s:
                 threading.Timer(self.delay_s, self._ack, args=(dict(signals),)).start()
             else:
@@ -79,7 +80,8 @@ class FakeRobotBus:
             status, value = AckStatus.APPLIED, float(s["value"])
             self.gains[spec.name] = value
         self._emit(
-            "GainAck", {"param": s["param"], "seq": seq, "status": int(status), "value": value}
+            self.profile.lab.gain_ack or "GainAck",
+            {"param": s["param"], "seq": seq, "status": int(status), "value": value},
         )
 
 

@@ -18,7 +18,14 @@ import pytest
 
 from jerboa_lab.webui.server import free_port
 
-from .browser import browser_page, have_browser, jerboa_lab, screenshot, text_of
+from .browser import (
+    browser_page,
+    dismiss_notifications,
+    have_browser,
+    jerboa_lab,
+    screenshot,
+    text_of,
+)
 
 pytestmark = [
     pytest.mark.browser,
@@ -220,6 +227,7 @@ def test_compare_view_renders_two_groups(tmp_path):
     ):
         page.goto(run.url)
         page.get_by_role("tab", name="Compare").wait_for(timeout=30_000)
+        dismiss_notifications(page)  # the WebGL notice covers the floating Compare panel's tabs
         page.get_by_role("tab", name="Compare").click()
         text_of(page, r"2 runs in 2 groups", timeout_s=90)
         body = page.inner_text("body")

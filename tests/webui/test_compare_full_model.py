@@ -10,8 +10,10 @@ from jerboa_lab.webui.compare import SimRequest, entry_from_telemetry, groups_of
 
 
 def _speed_row(md: str, group: str) -> list[str]:
-    (line,) = [ln for ln in md.splitlines() if ln.startswith(group) and " speed " in ln]
-    return line.split()
+    """The cells of the verdict table's speed row of ``group`` (a markdown table)."""
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in md.splitlines()]
+    (row,) = [r for r in rows if r[:2] == [group, "speed"]]
+    return row
 
 
 @pytest.mark.slow
@@ -31,5 +33,6 @@ def test_full_model_column_filled_when_the_simulator_is_given() -> None:
     row = _speed_row(with_fm, "point-mass")
     assert _speed_row(without, "point-mass")[:6] == row[:6]  # the measured part is the same
     # the speed map: the full model's eigenvalue is a number where it was "-"
-    full_col = row[7]
+    assert "full model" not in without and "| full model |" in with_fm
+    full_col = row[6]
     assert full_col != "-" and abs(float(full_col)) < 1.5, with_fm

@@ -93,7 +93,7 @@ def test_live_stride_numbers_and_before_after_match_the_offline_analysis(monkeyp
         app.stop()
         web.stop()
     live = dash.session_strides.table
-    offline = analyze(frames_to_telemetry(frames, profile, t0_unix=t0), profile, events="robot")
+    offline = analyze(frames_to_telemetry(frames, profile, t0_unix=t0), profile)  # as `strides`
     offline = offline.table
 
     # every touchdown kept one number while the window slid over it

@@ -131,6 +131,7 @@ def test_replay_feed_plays_at_speed(sim_tel):
 def test_dashboard_update_pushes_the_feed(sim_tel, profile):
     from jerboa_lab.webui.app import LabApp
     from jerboa_lab.webui.dashboard import PLOTS, Dashboard
+    from jerboa_lab.webui.events import CATEGORIES, MARKER_BASE
     from jerboa_lab.webui.server import free_port, open_server
 
     feed = ReplayFeed(sim_tel, speed=1.0)
@@ -141,10 +142,21 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         time.sleep(1.0)
         dash.update()
         z = dash.plots["height"].data
-        assert len(z) == len(PLOTS["height"][1]) + 2  # t, z, stance
+        # t, z, stance, then one event-marker series per category (events.py)
+        assert len(z) == len(PLOTS["height"][1]) + 2 + len(CATEGORIES)
         assert z[0][-1] == 0.0 and np.nanmax(z[1]) < 0.2
+        stance = z[len(PLOTS["height"][1]) + 1]
+        mode = feed.telemetry_window(dash.window_s).columns["mode"]
+        assert set(np.unique(stance)) == {0.0, 1.0} and (mode == 1).any()  # hopping: shaded
+        # no event yet: every marker is below its 0..1 scale (off the chart)
+        assert all(np.all(m == MARKER_BASE) for m in z[-len(CATEGORIES) :])
         assert "newest frame:" in dash.clock_html.content
-        assert dash.body.position[2] == pytest.approx(z[1][-1], abs=0.01)
+        assert dash.body_box.position[2] == pytest.approx(z[1][-1], abs=0.01)
+        # the gain panel's envelope check asks for the reported body (a method, not the 3-D box)
+        from jerboa_lab.model.frames import Body
+
+        code = sim_tel.columns["body"]
+        assert dash.body() == Body(int(code[code > 0][-1])).label
         # the 2-D robot is drawn in the same update: its hip at the newest height
         import xml.etree.ElementTree as ET
 
@@ -154,17 +166,79 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         _, hip_z = SagittalView().world(float(leg.get("x1")), float(leg.get("y1")))
         assert hip_z == pytest.approx(z[1][-1], abs=0.01)
         # the 3-D scene is a snapshot: not redrawn by the next update, redrawn when asked
-        dash.body.position = (0.0, 0.0, -1.0)
+        dash.body_box.position = (0.0, 0.0, -1.0)
         n = dash.updates
         time.sleep(0.2)
         dash.update()
         assert dash.updates == n + 1  # a real page update (new rows)...
-        assert dash.body.position[2] == -1.0  # ...that left the 3-D scene alone
+        assert dash.body_box.position[2] == -1.0  # ...that left the 3-D scene alone
         dash.request_scene()
         time.sleep(0.2)
         dash.update()
-        assert dash.body.position[2] == pytest.approx(dash.plots["height"].data[1][-1], abs=0.01)
-        assert dash.stale_md.content == "**live**"
+        assert dash.body_box.position[2] == pytest.approx(
+            dash.plots["height"].data[1][-1], abs=0.01
+        )
+        # a replay playing is called a replay, never "live"
+        assert dash.stale_md.content == "**replay** ×1"
+        feed.timeline.pause()
+        dash.update()
+        assert dash.stale_md.content == "**replay · paused**"
+        feed.timeline.seek(float(sim_tel.t[-1]))
+        feed.timeline.play()
+        time.sleep(0.1)
+        dash.update()
+        assert feed.finished and dash.stale_md.content == "**end of replay**"
+        app.stop()
+    finally:
+        web.stop()
+
+
+def test_a_gain_change_is_a_marker_at_its_time_on_the_live_charts(sim_tel, profile):
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.dashboard import PLOTS, Dashboard
+    from jerboa_lab.webui.events import CATEGORIES, MARKER_BASE, feed_t0_unix
+    from jerboa_lab.webui.server import free_port, open_server
+
+    feed = ReplayFeed(sim_tel, speed=1.0, start="paused")  # a still position: exact times
+    web = open_server(port=free_port())
+    try:
+        app = LabApp(web, profile, None)
+        dash = Dashboard(app, feed, profile, overlay=None)
+        t_pos = float(sim_tel.t[np.searchsorted(sim_tel.t, sim_tel.t[-1] - 0.5)])  # a sample
+        assert t_pos - float(sim_tel.t[0]) > dash.window_s * 0.5
+        feed.timeline.seek(t_pos)
+        t0 = feed_t0_unix(feed)
+        t_event = t_pos - 1.7  # 1.7 s before the newest drawn sample
+        dash._on_control_event(
+            "gain",
+            {
+                "name": "k_t",
+                "outcome": "applied",
+                "value_before": 6.0,
+                "value_in_force": 7.0,
+                "requested": 7.0,
+                "t_unix": t0 + t_event,
+            },
+        )
+        dash.update()
+        assert dash._drawn_key[0] == t_pos  # the newest drawn sample: x = 0
+        d = dash.plots["height"].data
+        n = len(PLOTS["height"][1])
+        x, z = d[0], d[1]
+        gain = d[n + 2 + list(CATEGORIES).index("gain")]
+        hit = np.flatnonzero(gain == 1.0)
+        assert hit.size == 1  # one event, one spike
+        step = float(np.max(np.diff(x)))  # the chart's coarsest sample spacing
+        assert x[hit[0]] == pytest.approx(t_event - t_pos, abs=step)
+        assert np.all(np.delete(gain, hit) == MARKER_BASE)  # off the chart elsewhere
+        assert np.isfinite(z[hit[0]])  # the height itself is still charted there
+        # the other categories have no event; every Live chart carries the same marker
+        for k, name in enumerate(CATEGORIES):
+            if name != "gain":
+                assert np.all(d[n + 2 + k] == MARKER_BASE)
+        for key, (_t, series) in PLOTS.items():
+            other = dash.plots[key].data
+            assert np.array_equal(other[len(series) + 2 + list(CATEGORIES).index("gain")], gain)
         app.stop()
     finally:
         web.stop()

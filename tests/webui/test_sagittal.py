@@ -139,15 +139,59 @@ def test_ground_ticks_stay_fixed_to_the_ground(profile, x_now):
     assert xs.max() <= VIEW.x_hi_m + TOL < xs.max() + sagittal.TICK_SPACING_M
 
 
+def trace_runs_world(root: ET.Element) -> list[np.ndarray]:
+    """The hip trace's polylines (one per run between gaps), in world metres."""
+    g = by_id(root, "trace")
+    assert g is not None
+    out = []
+    for e in g.findall("s:polyline", NS):
+        uv = np.array([[float(c) for c in p.split(",")] for p in e.get("points").split()])
+        out.append(np.column_stack(VIEW.world(uv[:, 0], uv[:, 1])))
+    return out
+
+
 def test_hip_trace_ends_at_the_hip_and_trails_behind(profile):
     x_now = 2.0
-    trace = np.array([[1.5, 0.2], [1.75, 0.25], [np.nan, 0.1], [2.0, 0.22]])
+    trace = np.array([[1.5, 0.2], [1.75, 0.25], [1.9, 0.24], [2.0, 0.22]])
     root = parse(sagittal_svg(row(x_m=x_now, z_m=0.22), profile, trace_xz=trace))
-    p = points_world(root, "trace")
-    assert len(p) == 3  # the NaN sample is left out
+    (p,) = trace_runs_world(root)
+    assert len(p) == 4
     assert p[-1] == pytest.approx([0.0, 0.22], abs=TOL)
     assert p[0] == pytest.approx([-0.5, 0.2], abs=TOL)
     assert by_id(parse(sagittal_svg(row(), profile)), "trace") is None
+
+
+def test_hip_trace_breaks_at_an_unknown_sample(profile):
+    trace = np.array([[1.5, 0.2], [1.75, 0.25], [np.nan, 0.1], [1.9, 0.24], [2.0, 0.22]])
+    runs = trace_runs_world(parse(sagittal_svg(row(x_m=2.0, z_m=0.22), profile, trace_xz=trace)))
+    # two lines, none joining (1.75, 0.25) to (1.9, 0.24) across the unknown sample
+    assert [len(r) for r in runs] == [2, 2]
+    assert runs[0][-1] == pytest.approx([-0.25, 0.25], abs=TOL)
+    assert runs[1][0] == pytest.approx([-0.1, 0.24], abs=TOL)
+    # a lone known sample between two gaps has no line to draw
+    lone = np.array([[1.5, 0.2], [np.nan, np.nan], [1.8, 0.2], [np.nan, 0.1], [1.9, 0.2], [2, 0.2]])
+    runs = trace_runs_world(parse(sagittal_svg(row(x_m=2.0), profile, trace_xz=lone)))
+    assert [len(r) for r in runs] == [2]
+
+
+def test_hip_trace_of_telemetry_breaks_at_nan_runs_and_time_jumps():
+    rate = 500.0
+    t = np.arange(1500) / rate
+    t = np.where(t >= 2.0, t + 0.3, t)  # no rows at all for 0.3 s after t = 2 s
+    x, z = 0.5 * t, 0.2 + 0.05 * np.sin(2 * np.pi * 4 * t)
+    z[400:403] = np.nan  # a 6 ms gap, shorter than the decimation step (1500 / 240 > 6 rows)
+    tr = sagittal.hip_trace(t, x, z, 240, gap_s=3.0 / rate)
+    runs = sagittal.trace_runs(tr)
+    assert len(runs) == 3  # two gaps, three lines
+    # every drawn point is a sample of the hip's path (x and z of the same instant)
+    pts = np.concatenate(runs)
+    k = np.searchsorted(x, pts[:, 0])
+    assert np.allclose(z[k], pts[:, 1])
+    # no line crosses a gap: the runs end before it and start after it
+    assert runs[0][-1, 0] < x[400] and runs[1][0, 0] > x[402]
+    jump = int(np.flatnonzero(np.diff(t) > 0.1)[0])
+    assert runs[1][-1, 0] <= x[jump] and runs[2][0, 0] >= x[jump + 1]
+    assert len(tr) <= 240 + 2  # decimated, plus one break per gap
 
 
 def test_ghost_is_drawn_where_the_simulator_puts_it(profile):

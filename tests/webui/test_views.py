@@ -276,9 +276,10 @@ def test_health_per_id_is_one_markdown_table_never_negative(profile):
 
 
 def test_a_paused_heartbeat_is_not_counted_as_drops(profile):
-    """The accounting reads a counter that resumes +1 after a 25.7 s pause as 256 lost frames
-    (it cannot tell a pause from a loss of 256 k frames); for the lab's own messages, paused on
-    purpose, the Health table shows no drop count. A robot message's real loss still shows."""
+    """A counter that resumes +1 after a 25.7 s pause reads as 256 lost frames to the counter
+    arithmetic (it cannot tell a pause from a loss of 256 k frames); the lab's own messages are
+    paused on purpose, so the accounting counts neither drops nor gaps for them and the Health
+    table says why. A robot message's real loss still shows."""
     from jerboa_lab.ingest.accounting import FrameAccounting
     from jerboa_lab.model.frames import FrameBatch
 
@@ -299,7 +300,10 @@ def test_a_paused_heartbeat_is_not_counted_as_drops(profile):
     both = FrameBatch.concat([hb, boom])
     acc.update(both.take(np.argsort(both.t, kind="stable")))
     st = acc.snapshot()
-    assert st.per_id[hb_id].dropped == 256 and st.per_id[boom_id].dropped == 3
+    hb_stats = st.per_id[hb_id]
+    assert hb_stats.on_demand and not hb_stats.has_counter
+    assert hb_stats.dropped == 0 and hb_stats.gaps == 0 and hb_stats.frames == t_hb.size
+    assert st.per_id[boom_id].dropped == 3 and st.dropped == 3
     md = views.health_markdown(st, table(10), profile, now=float(t_hb[-1]) + 0.05)
     assert "| 0x012 | LabHeartbeat | — (sent here, paused on purpose) |" in md
     assert "| 0x100 | Boom | 3 |" in md
@@ -321,4 +325,25 @@ def test_stride_table_says_why_a_stride_is_invalid():
     lines = md.splitlines()
     assert lines[0] == "| stride | TD at (s) | apex z (m) | κ | valid |"
     assert lines[2] == "| 41 | 95.02 | 0.131 | 1.010 | yes |"
-    assert lines[3] == "| 42 | 95.25 | 0.128 | 0.350 | no: long_flight, slip |"
+    assert lines[3] == "| 42 | 95.25 | 0.128 | 0.350 | no: flight too long, toe slipped |"
+    assert views.reason_text("gap+fall") == "data gap, fall (long stance, hip low or pitched over)"
+    assert views.reason_text("new_code") == "new code"  # an unknown code, still readable
+
+
+def test_clock_shows_time_of_day_and_session_time_not_unix_seconds():
+    import html
+    import re
+
+    unix = 1_766_523_602.125
+    line = views.clock_text(unix, 12.345, 7, 23.4)
+    visible, hidden = line.split("<span", 1)
+    local = time.strftime("%H:%M:%S", time.localtime(unix))
+    assert html.unescape(visible) == (
+        f"Newest frame {local}.125 (t = 12.35 s) · page update 7 · 23 ms old when sent"
+    )
+    assert "1766523602" not in visible
+    # the machine-readable line the benchmarks and browser tests parse, visually hidden
+    assert 'aria-hidden="true"' in hidden and "clip-path:inset(50%)" in hidden
+    assert re.search(
+        r"newest frame: (\d+\.\d+) \(unix s\) · page update (\d+) · (\d+) ms old", hidden
+    ).groups() == ("1766523602.125", "7", "23")

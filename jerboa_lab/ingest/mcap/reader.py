@@ -96,6 +96,8 @@ class McapResult:
     bytes_total: int = 0
     bytes_recovered: int = 0
     profile: Any = None
+    signals: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """Mapped signals as read (column -> (t_unix, values)), for merging with the frames."""
 
     @property
     def topics(self) -> list[str]:
@@ -155,8 +157,12 @@ class _Channels:
                 return "ignored"
             self.frames[ch.id] = fdec
             return fdec.role
-        if ch.topic not in self.mapping.topics:
-            return "ignored"
+        if ch.topic not in self.mapping.topics:  # CAN frames beside mapped topics: both kept
+            fdec = frame_decoder(ch, sch, bytes(blk.payload(0)))
+            if fdec is None:
+                return "ignored"
+            self.frames[ch.id] = fdec
+            return fdec.role
         mdec = message_decoder(ch, sch)
         if mdec is not None:
             self.messages[ch.id] = mdec
@@ -219,7 +225,9 @@ def read_mcap(
             c.role = chans.roles.get(c.id, c.role)
         if smap is not None:
             res.kind = KIND_SIGNALS
-            res.telemetry = _mapped_telemetry(smap, series, res, profile)
+            if profile is None and is_recording(scan):  # our frames beside mapped topics
+                res.profile = _embedded(res)
+            res.telemetry = _mapped_telemetry(smap, series, res, profile or res.profile)
         elif kind == KIND_NONE:
             topics = ", ".join(
                 f"{c.topic} ({c.message_encoding}, {c.schema_name or 'no schema'})"
@@ -361,6 +369,42 @@ def _mapped_telemetry(
         )
     prof = load_profile(profile)
     res.profile = prof
+    res.signals = merged
     tel = signals_to_telemetry(merged, prof, source=res.source)
+    require_all_quantities(tel)
     tel.meta.extra.update(truncated=res.truncated, problems=list(res.problems), mapping=smap.path)
     return tel
+
+
+def _embedded(res: McapResult) -> Any:
+    """The profile our recording carries, or None (damaged: the caller uses the default)."""
+    from jerboa_lab.ingest.mcap.recording import embedded_profile
+
+    try:
+        return embedded_profile(res.metadata, res.attachments, res.source)
+    except Exception as e:  # noqa: BLE001 (any damage: noted, the default profile is used)
+        res.problems.append(f"embedded profile not usable ({e}); using the default profile")
+        return None
+
+
+def require_all_quantities(tel: Any) -> None:
+    """``valid`` (and ``valid_boom``) only where every quantity the analysis uses is known.
+
+    ``signals_to_telemetry`` ANDs the validity of the columns that were mapped; a mapping that
+    feeds no boom column would leave ``valid`` True with ``z_m`` NaN. Here a sample is valid
+    only if every column of :data:`~jerboa_lab.ingest.coverage.ANALYSIS_QUANTITIES` is finite.
+    """
+    from jerboa_lab.ingest.coverage import ANALYSIS_QUANTITIES
+
+    n = len(tel)
+    c = tel.columns
+
+    def known(names: Any) -> np.ndarray:
+        ok = np.ones(n, bool)
+        for name in names:
+            col = c.get(name)
+            ok &= np.isfinite(np.asarray(col, np.float64)) if col is not None else False
+        return ok
+
+    c["valid_boom"] = np.asarray(c["valid_boom"], bool) & known(("x_m", "z_m", "phi1_rad"))
+    c["valid"] = np.asarray(c["valid"], bool) & known(ANALYSIS_QUANTITIES)
