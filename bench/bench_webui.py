@@ -9,9 +9,9 @@ on this machine). In the page, a MutationObserver notes each new T, and the firs
 after it stamps the moment that frame has been rendered (a task posted from requestAnimationFrame
 runs after the frame's style, layout, paint and commit). Per window:
 
-- **page update rate**: rendered frames that showed a new T, per second (target >= 20 Hz);
+- **page update rate**: rendered frames that showed a new T, per second (target >= 30 Hz, issue 15);
   updates the browser coalesced into one frame count once;
-- **frame-to-browser latency**: render time minus T, p50/p95 (target p95 <= 100 ms); both clocks
+- **frame-to-browser latency**: render time minus T, p50/p95 (target p95 <= 60 ms, issue 15); both clocks
   are this machine's; the server side (T's age when the batch was built) is reported beside it;
 - **page main thread**: the share of the window the page's main thread spent in tasks (Chrome's
   ``Performance.getMetrics`` TaskDuration) and that time per rendered update: a figure of the
@@ -285,8 +285,8 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
             "webui page update rate",
             rate,
             "Hz",
-            target=">= 20",
-            passed=rate >= 20,
+            target=">= 30",
+            passed=rate >= 30,
             spread=rng("rate", "{:.1f}"),
             note=f"rendered frames showing new data (charts and text); the page's main thread "
             f"was busy {100 * med('main_busy'):.0f} % of the time, "
@@ -298,8 +298,8 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
             "webui frame-to-browser latency p95",
             p95,
             "ms",
-            target="<= 100",
-            passed=p95 <= 100,
+            target="<= 60",
+            passed=p95 <= 60,
             spread=rng("p95"),
             note=f"p50 {med('p50'):.0f} ms; to the page's main thread p50 {med('main_p50'):.0f} / "
             f"p95 {med('main_p95'):.0f} ms; to the DOM change p95 {med('dom_p95'):.0f} ms; "
