@@ -266,15 +266,20 @@ def test_velocity_absent_is_differentiated_from_the_angle(tmp_path):
     np.testing.assert_allclose(c["theta1dot_radps"][20:-20], truth[20:-20], atol=2e-3)
 
 
-def test_several_dbc_files_decode_as_one(tmp_path):
-    """The boom board's DBC kept apart from the ODrives': the same telemetry as one file."""
+def two_dbc_profile(folder: Path) -> Path:
+    """The ODrive hopper with the boom board's DBC kept apart from the ODrives' (two files)."""
     lines = ODRIVE_DBC.splitlines()
     i0 = next(i for i, s in enumerate(lines) if s.startswith("BO_ 16 "))
     head = "\n".join(lines[: next(i for i, s in enumerate(lines) if s.startswith("BO_ "))])
     boom = head + "\n\n" + "\n".join(lines[i0 : i0 + 4]) + "\n"
     motors = "\n".join(lines[:i0] + [s for s in lines[i0 + 4 :] if "BO_ 16 " not in s]) + "\n"
     toml = ODRIVE_TOML.replace('dbc = "odrive-hopper-v1.dbc"', 'dbc = ["motors.dbc", "boom.dbc"]')
-    p = _write(tmp_path, toml, {"motors.dbc": motors, "boom.dbc": boom})
+    return _write(folder, toml, {"motors.dbc": motors, "boom.dbc": boom})
+
+
+def test_several_dbc_files_decode_as_one(tmp_path):
+    """The boom board's DBC kept apart from the ODrives': the same telemetry as one file."""
+    p = two_dbc_profile(tmp_path)
     two, one = load_profile(p), load_profile("odrive-hopper-v1")
     assert [d.name for d in two.dbc_paths] == ["motors.dbc", "boom.dbc"]
     t = np.arange(50) * 0.002

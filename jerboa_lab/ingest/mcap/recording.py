@@ -105,30 +105,42 @@ def embedded_profile(
         raise InputFormatError(
             f"{source}: no jerboa.profile metadata record: pass a profile explicitly"
         )
-    toml_name, dbc_name = pm.get("calibration_attachment", ""), pm.get("dbc_attachment", "")
-    missing = [n for n in (toml_name, dbc_name) if n not in attachments]
+    toml_name = pm.get("calibration_attachment", "")
+    dbc_names = [pm.get("dbc_attachment", "")]
+    if pm.get("dbc_attachments"):  # a profile of several DBC files: one attachment each
+        try:
+            dbc_names = [str(n) for n in json.loads(pm["dbc_attachments"])]
+        except (ValueError, TypeError):
+            raise InputFormatError(
+                f"{source}: unreadable dbc_attachments in jerboa.profile: pass a profile explicitly"
+            ) from None
+    missing = [n for n in (toml_name, *dbc_names) if n not in attachments]
     if missing:
         raise InputFormatError(
             f"{source}: profile attachment(s) {missing} missing (damaged file?): pass a profile explicitly"
         )
-    rel = Path(dbc_name)
-    if rel.is_absolute() or Path(toml_name).name != toml_name or not toml_name:
+    rels = [Path(n) for n in dbc_names]
+    if any(r.is_absolute() for r in rels) or Path(toml_name).name != toml_name or not toml_name:
         raise InputFormatError(
             f"{source}: the embedded profile cannot be rebuilt from attachments {toml_name!r} and "
-            f"{dbc_name!r} (absolute DBC path): pass a profile explicitly"
+            f"{dbc_names!r} (absolute DBC path): pass a profile explicitly"
         )
-    key = pm.get("hash") or f"{zlib.crc32(attachments[toml_name] + attachments[dbc_name]):08x}"
+    blob = attachments[toml_name] + b"".join(attachments[n] for n in dbc_names)
+    key = pm.get("hash") or f"{zlib.crc32(blob):08x}"
     root = (
         Path(tempfile.gettempdir()) / "jerboa-lab-profiles" / "".join(c for c in key if c.isalnum())
     )
-    # The TOML names its DBC relative to itself ("x.dbc", "dbc/x.dbc", "../dbc/x.dbc"); the
+    # The TOML names its DBCs relative to itself ("x.dbc", "dbc/x.dbc", "../dbc/x.dbc"); the
     # bytes must stay unchanged (they are hashed), so the TOML goes deep enough for "..".
-    ups = sum(1 for part in rel.parts if part == "..")
+    ups = max(sum(1 for part in r.parts if part == "..") for r in rels)
     toml_dir = root.joinpath(*(["p"] * ups))
-    dbc_path = (toml_dir / rel).resolve()
-    if not dbc_path.is_relative_to(root.resolve()):
-        raise InputFormatError(f"{source}: unsafe DBC attachment name {dbc_name!r}")
-    for dst, name in ((toml_dir / toml_name, toml_name), (dbc_path, dbc_name)):
+    files = [(toml_dir / toml_name, toml_name)]
+    for rel, name in zip(rels, dbc_names, strict=True):
+        dbc_path = (toml_dir / rel).resolve()
+        if not dbc_path.is_relative_to(root.resolve()):
+            raise InputFormatError(f"{source}: unsafe DBC attachment name {name!r}")
+        files.append((dbc_path, name))
+    for dst, name in files:
         dst.parent.mkdir(parents=True, exist_ok=True)
         if not dst.exists() or dst.read_bytes() != attachments[name]:
             tmp = dst.with_name(dst.name + f".{os.getpid()}.{threading.get_ident()}.tmp")

@@ -236,7 +236,10 @@ class RecordingWriter:
             EVENTS_TOPIC, EVENT_SCHEMA, "jsonschema", json.dumps(EVENT_JSONSCHEMA).encode(), "json"
         )
         toml_bytes = profile.toml_bytes or profile.path.read_bytes()
-        dbc_rel = str(tomllib.loads(toml_bytes.decode("utf-8"))["profile"]["dbc"])
+        # one attachment per DBC file, named as the TOML names it (a list for several files)
+        dbc_v = tomllib.loads(toml_bytes.decode("utf-8"))["profile"]["dbc"]
+        dbc_rels = [str(x) for x in dbc_v] if isinstance(dbc_v, list) else [str(dbc_v)]
+        dbc_blobs = _dbc_blobs(profile, len(dbc_rels))
         self._metadata(
             "jerboa.recording",
             {
@@ -254,7 +257,8 @@ class RecordingWriter:
             "hash": profile.hash,
             "description": profile.description,
             "calibration_attachment": profile.path.name,
-            "dbc_attachment": dbc_rel,
+            "dbc_attachment": dbc_rels[0],
+            **({"dbc_attachments": json.dumps(dbc_rels)} if len(dbc_rels) > 1 else {}),
         }
         prof_meta.update(
             {f"calibration.{k}": v for k, v in _flatten(tomllib.loads(toml_bytes.decode())).items()}
@@ -262,9 +266,8 @@ class RecordingWriter:
         self._metadata("jerboa.profile", prof_meta)
         self._metadata("jerboa.session", {str(k): str(v) for k, v in metadata.items()})
         self.attach(profile.path.name, toml_bytes, "application/toml")
-        self.attach(
-            dbc_rel, profile.dbc_bytes or profile.dbc_path.read_bytes(), "application/x-dbc"
-        )
+        for rel, blob in zip(dbc_rels, dbc_blobs, strict=True):
+            self.attach(rel, blob, "application/x-dbc")
         self._flush_os()
 
     # --------------------------------------------------------------------------- plumbing
@@ -703,3 +706,14 @@ class RecordingWriter:
             self._write(_record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", op, start, length)))
         self._write(REC.pack(OP_FOOTER, 20) + struct.pack("<QQ", summary_start, offsets_start))
         self._write(struct.pack("<I", self._crc) + MAGIC)
+
+
+def _dbc_blobs(profile: Any, n: int) -> list[bytes]:
+    """The bytes of each of the profile's ``n`` DBC files, as loaded (``dbc_bytes`` joins them
+    with NUL, which no DBC text holds), so the attachments hash to the recorded profile hash."""
+    if profile.dbc_bytes:
+        blobs = profile.dbc_bytes.split(b"\0")
+        if len(blobs) == n:
+            return blobs
+    paths = tuple(profile.dbc_paths) or (profile.dbc_path,)
+    return [Path(p).read_bytes() for p in paths]
