@@ -523,19 +523,8 @@ def verdict_cells(
     rows = []
     for g in groups:
         for name, rm in maps[g].items():
-            na = rm.degenerate is not None
-            ci = (
-                "-"
-                if na or not np.isfinite(rm.radius_ci[0])
-                else f"[{rm.radius_ci[0]:.2f}, {rm.radius_ci[1]:.2f}]"
-            )
-            if na:
-                eig, tm, full, agree, why = f"n/a ({rm.degenerate})", "n/a", "n/a", "-", ""
-            else:
-                eig = "-" if rm.verdict == "not enough strides" else rmod._fmt_eigs(rm.eigenvalues)
-                tm = rmod._fmt_eigs(rm.predicted_eigenvalues)
-                full = rmod._fmt_eigs(rm.full_model_eigenvalues)
-                agree, why = rmod._agree_text(rm)
+            eig, ci_v, tm, full, agree, why = rmod.verdict_cells(rm)
+            ci = "-" if ci_v is None else f"[{ci_v[0]:.2f}, {ci_v[1]:.2f}]"
             rows.append(
                 [names[g], name, str(rm.n_pairs), eig, ci, tm, full, agree, rm.verdict, why]
             )

@@ -528,6 +528,22 @@ def _agree_text(rm: ReturnMap) -> tuple[str, str]:
     return f"{yn(t)}/{yn(f)}", why
 
 
+def verdict_cells(rm: ReturnMap) -> tuple[str, tuple[float, float] | None, str, str, str, str]:
+    """One verdict row's texts, for every table that shows it (CLI, report, dashboard): measured
+    eigenvalues, the spectral radius's 95 % CI (None where there is none), template, full model,
+    agrees, and why not. A degenerate map reads "n/a"."""
+    if rm.degenerate is not None:
+        return f"n/a ({rm.degenerate})", None, "n/a", "n/a", "-", ""
+    lo, hi = rm.radius_ci
+    ci = (float(lo), float(hi)) if np.isfinite(lo) else None
+    eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
+    agree, why = _agree_text(rm)
+    return (
+        eig, ci, _fmt_eigs(rm.predicted_eigenvalues), _fmt_eigs(rm.full_model_eigenvalues), agree,
+        why,
+    )  # fmt: skip
+
+
 def format_verdicts(maps: Mapping[str, Mapping[str, ReturnMap]]) -> str:
     """A plain-text verdict table: one line per group and template.
 
@@ -543,18 +559,8 @@ def format_verdicts(maps: Mapping[str, Mapping[str, ReturnMap]]) -> str:
     )
     for gname, res in maps.items():
         for name, rm in res.items():
-            na = rm.degenerate is not None
-            ci = (
-                "-"
-                if na or not np.isfinite(rm.radius_ci[0])
-                else f"[{rm.radius_ci[0]:.2f}, {rm.radius_ci[1]:.2f}]"
-            )
-            if na:
-                eig, tmpl, full, agree, why = f"n/a ({rm.degenerate})", "n/a", "n/a", "-", ""
-            else:
-                eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
-                tmpl, full = _fmt_eigs(rm.predicted_eigenvalues), _fmt_eigs(rm.full_model_eigenvalues)
-                agree, why = _agree_text(rm)
+            eig, ci_v, tmpl, full, agree, why = verdict_cells(rm)
+            ci = "-" if ci_v is None else f"[{ci_v[0]:.2f}, {ci_v[1]:.2f}]"
             lines.append(
                 f"{gname:<12} {name:<8} {rm.n_pairs:>5}  {eig:<22} {ci:<14} "
                 f"{tmpl:<22} {full:<22} {agree:<8} {rm.verdict:<12} {why}".rstrip()

@@ -352,7 +352,7 @@ def verdicts_table(maps: Mapping[str, Mapping[str, Any]], *, full_model: bool = 
     """The CLI's verdicts (:func:`jerboa_lab.analysis.returnmaps.format_verdicts`: the same
     numbers) as a markdown table that fits the panel: one row per group and template, the
     reasons a prediction misses as notes under it, the full-model column only when asked."""
-    from jerboa_lab.analysis.returnmaps import _agree_text, _fmt_eigs
+    from jerboa_lab.analysis.returnmaps import verdict_cells
 
     srcs = sorted({rm.events for res in maps.values() for rm in res.values() if rm.events})
     head = ["group", "map", "pairs", "measured eigenvalues", "spectral radius 95 % CI", "template"]
@@ -362,20 +362,10 @@ def verdicts_table(maps: Mapping[str, Mapping[str, Any]], *, full_model: bool = 
     notes: list[str] = []
     for gname, res in maps.items():
         for name, rm in res.items():
-            na = rm.degenerate is not None
-            lo, hi = rm.radius_ci
-            ci = "-" if na or not np.isfinite(lo) else f"{lo:.2f} – {hi:.2f}"
-            if na:
-                eig, tmpl, full, agree, why = f"n/a ({rm.degenerate})", "n/a", "n/a", "-", ""
-            else:
-                eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
-                tmpl, full = (
-                    _fmt_eigs(rm.predicted_eigenvalues),
-                    _fmt_eigs(rm.full_model_eigenvalues),
-                )
-                agree, why = _agree_text(rm)
-                if not full_model:
-                    agree = agree.split("/")[0]
+            eig, ci_v, tmpl, full, agree, why = verdict_cells(rm)
+            ci = "-" if ci_v is None else f"{ci_v[0]:.2f} – {ci_v[1]:.2f}"
+            if rm.degenerate is None and not full_model:
+                agree = agree.split("/")[0]
             cells = [gname, name, str(rm.n_pairs), eig, ci, tmpl]
             cells += [full] if full_model else []
             cells += [agree, rm.verdict]
