@@ -30,6 +30,8 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -168,11 +170,45 @@ def _bounded(args: list[str], port: int) -> list[str]:
     return out
 
 
+def _skip_reason(example: str) -> str | None:
+    return next((reason for pattern, reason in SKIPS if re.search(pattern, example)), None)
+
+
+@pytest.fixture(scope="module")
+def runs(request, inputs, tmp_path_factory) -> Iterator[dict[str, Future]]:
+    """The selected, runnable examples started at once on two worker threads (each runs its
+    commands as subprocesses, so two at a time use both cores): the tests below each wait for
+    their own and report it, so the module takes about half the time, with one result each."""
+    chosen = [
+        (item.callspec.params["command"], item.callspec.params["example"])
+        for item in request.session.items
+        if item.originalname == "test_help_example_runs" and hasattr(item, "callspec")
+    ]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {
+            example: pool.submit(
+                _run_example, inputs, tmp_path_factory.mktemp("example"), command, example
+            )
+            for command, example in chosen
+            if _skip_reason(example) is None
+        }
+        try:
+            yield futures
+        finally:
+            for f in futures.values():
+                f.cancel()
+
+
 @pytest.mark.parametrize("command,example", ALL, ids=[e for _, e in ALL])
-def test_help_example_runs(inputs, tmp_path, command, example):
-    for pattern, reason in SKIPS:
-        if re.search(pattern, example):
-            pytest.skip(f"{command} --help example '{example}': {reason}")
+def test_help_example_runs(runs, command, example):
+    reason = _skip_reason(example)
+    if reason is not None:
+        pytest.skip(f"{command} --help example '{example}': {reason}")
+    runs[example].result()  # re-raises the example's failure here, under its own name
+
+
+def _run_example(inputs: Path, tmp_path: Path, command: str, example: str) -> None:
+    """Run one example (a chain of commands) in ``tmp_path``; raise AssertionError on failure."""
     for f in inputs.iterdir():  # the inputs, fresh for each example
         (shutil.copytree if f.is_dir() else shutil.copy)(f, tmp_path / f.name)
     port = _free_port()
