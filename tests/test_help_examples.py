@@ -176,15 +176,16 @@ def _skip_reason(example: str) -> str | None:
 
 @pytest.fixture(scope="module")
 def runs(request, inputs, tmp_path_factory) -> Iterator[dict[str, Future]]:
-    """The selected, runnable examples started at once on two worker threads (each runs its
-    commands as subprocesses, so two at a time use both cores): the tests below each wait for
-    their own and report it, so the module takes about half the time, with one result each."""
+    """The selected, runnable examples started at once on three worker threads (each runs its
+    commands as subprocesses; many wait on real time, so three at a time keep both cores busy):
+    the tests below each wait for their own and report it, one result per example (the module's
+    wall time on 2 cores: 186 s one at a time, 114 s two, 94 s three)."""
     chosen = [
         (item.callspec.params["command"], item.callspec.params["example"])
         for item in request.session.items
         if item.originalname == "test_help_example_runs" and hasattr(item, "callspec")
     ]
-    with ThreadPoolExecutor(max_workers=2) as pool:
+    with ThreadPoolExecutor(max_workers=3) as pool:
         futures = {
             example: pool.submit(
                 _run_example, inputs, tmp_path_factory.mktemp("example"), command, example
