@@ -439,6 +439,9 @@ class SimRequest:
 
 
 def _child(runner: Any, req: SimRequest, profile_path: str, q: Any) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it ends this job
     try:
         from jerboa_lab.model.profile import load_profile
 

@@ -11,6 +11,7 @@ import atexit
 import contextlib
 import multiprocessing as mp
 import os
+import signal
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -36,11 +37,14 @@ def _executor() -> ProcessPoolExecutor:
 
 
 def _background() -> None:
-    """The worker runs at a lower CPU priority: a figure is background work, and on a small
+    """The worker runs at a lower CPU priority, deaf to Ctrl-C: a figure is background work, and on a small
     machine its bursts (~170 ms every analysis period) would otherwise take a core from the
     live page updates and from the browser showing them."""
     with contextlib.suppress(OSError, AttributeError):
         os.nice(10)
+    # Ctrl-C reaches the whole foreground process group: the parent handles it and shuts the
+    # worker down; the worker itself must not die printing a KeyboardInterrupt traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def render(fn: Callable[..., np.ndarray], *args: Any, in_process: bool = False) -> np.ndarray:

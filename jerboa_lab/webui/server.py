@@ -17,6 +17,7 @@ import http
 import logging
 import socket
 import threading
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,6 +31,11 @@ from jerboa_lab.webui.security import (
 )
 
 log = logging.getLogger(__name__)
+
+# A page update racing the server's shutdown (Ctrl-C, --duration) queues a message viser can no
+# longer deliver; it says so with a UserWarning in the user's terminal. Nothing is lost that a
+# closed page could show, so the lab's terminal stays quiet.
+warnings.filterwarnings("ignore", message="Queued a GuiUpdateMessage on a closed connection")
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080

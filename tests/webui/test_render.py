@@ -20,3 +20,25 @@ def test_figures_render_in_a_background_priority_process():
         assert nice >= min(19, os.nice(0) + 10)
     finally:
         render.shutdown()
+
+
+def test_the_figure_worker_survives_ctrl_c():
+    """Ctrl-C goes to the whole process group; the parent stops the worker, which must not die
+    of it (a KeyboardInterrupt traceback in the terminal, a broken pool)."""
+    import os
+    import signal
+    import time
+
+    import numpy as np
+
+    from jerboa_lab.webui import render
+
+    try:
+        assert render.render(np.zeros, 3).shape == (3,)  # the worker starts
+        (pid,) = render._pool._processes  # type: ignore[union-attr]
+        os.kill(pid, signal.SIGINT)
+        time.sleep(1.0)
+        assert render.render(np.ones, 4).sum() == 4.0  # the same worker, alive
+        assert set(render._pool._processes) == {pid}  # type: ignore[union-attr]
+    finally:
+        render.shutdown()
