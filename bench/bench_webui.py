@@ -1,11 +1,11 @@
 """Web dashboard benchmark: page update rate, frame-to-browser latency, demo CPU.
 
-Starts ``jerboa-lab demo`` (simulated robot at the profile's ~5,000 frames/s, live ingest,
-recorder, dashboard) on a free port, opens the page in headless chromium (the launch flags of
+Starts ``jerboa-lab demo`` (simulated robot at the profile's ~5,000 frames/s in a child process,
+live ingest, recorder, dashboard) on a free port, opens the page in headless chromium (the launch flags of
 tests/webui/browser.py) and measures ``repeats`` consecutive windows of ``--seconds`` each. The
 dashboard writes "newest frame: T" in the same atomic batch as the charts and the robot, where T is
-the time stamp of the newest telemetry sample it drew (sample times are the frames' receive times
-on this machine). In the page, a MutationObserver notes each new T, and the first animation frame
+the time stamp of the newest telemetry sample it drew (sample times are the frames' time stamps:
+the simulated robot's clock, in its own process on this machine). In the page, a MutationObserver notes each new T, and the first animation frame
 after it stamps the moment that frame has been rendered (a task posted from requestAnimationFrame
 runs after the frame's style, layout, paint and commit). Per window:
 

@@ -1,4 +1,4 @@
-"""``jerboa-lab demo``: the simulated robot on an in-process virtual bus, recorded, with the dashboard."""
+"""``jerboa-lab demo``: the simulated robot (a child process, over socketcand), recorded, with the dashboard."""
 
 from __future__ import annotations
 
@@ -8,14 +8,18 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from jerboa_lab.cli._common import add_force, refuse_existing
 
-HELP = "simulated robot on a virtual CAN bus + live dashboard (no hardware)"
+HELP = "simulated robot on a local CAN bus + live dashboard (no hardware)"
 DESCRIPTION = """\
-Start everything in one process, no hardware needed: the simulated Jerboa (point-mass body by
-default) on a python-can virtual bus, the live ingest and its MCAP recorder, and the web
-dashboard. The demo arms its own simulated robot, so it hops within seconds; open the printed URL.
+Start everything with one command, no hardware needed: the simulated Jerboa (point-mass body by
+default), the live ingest and its MCAP recorder, and the web dashboard. The robot runs in a
+process of its own and talks to the app over TCP on 127.0.0.1 with the socketcand protocol, as a
+robot behind a socketcand daemon would (so it keeps real time however busy the page is); it stops
+when the demo stops. The demo arms its own simulated robot, so it hops within seconds; open the
+printed URL.
 
 The page shows the robot, its time series, the template panel and bus health to anyone on this
 machine. Changing gains, arming and trial markers are locked until you paste the control token
@@ -97,11 +101,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from jerboa_lab.cli import simbridge
+    from jerboa_lab.cli._robotproc import RobotProcess
     from jerboa_lab.errors import ConfigError
     from jerboa_lab.ingest.livebus import LiveBusSource
     from jerboa_lab.model.frames import Body
     from jerboa_lab.model.profile import load_profile
-    from jerboa_lab.sim2d.robot import SimulatedRobot
     from jerboa_lab.webui.session import DashboardSession
 
     if args.duration is not None and args.duration <= 0:
@@ -112,10 +116,6 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(str(e)) from None
     profile = load_profile(args.profile)
     layouts = layout_options(args)
-    # Everything runs in this process: hand the GIL round more often, so the 10 Hz lab heartbeat
-    # thread is not held up behind the simulator's loop on a busy machine.
-    sys.setswitchinterval(0.001)
-    channel = f"virtual:jerboa-demo-{os.getpid()}"
     record = None
     if not args.no_record:
         record = (
@@ -133,14 +133,24 @@ def run(args: argparse.Namespace) -> int:
     src = None
     robot = None
     fox: tuple = (None, None, [])  # Foxglove live feed, server, announce lines (--foxglove)
-    sent: dict[int, int] = {}  # arbitration ID -> frames the robot sent (with --stats-json)
+    sent: dict = {}  # what the robot sent, by its own count (with --stats-json)
     try:
+        # The robot runs in a process of its own (cli/_robotproc.py): it keeps real time
+        # however busy the dashboard is, and starts hopping once this app's bus listens.
+        robot = RobotProcess(
+            body.label,
+            profile=args.profile,
+            seed=args.seed,
+            armed=not args.no_arm,
+            count_sent=bool(args.stats_json),
+        ).start()
+        channel = robot.channel
         src = LiveBusSource(
             channel,
             profile,
             record_path=record,
             metadata={"body": body.label, "tail_mass_kg": profile.robot.tail_mass_kg, "demo": "1"},
-        ).start()
+        )
         session = DashboardSession(
             profile,
             src,
@@ -154,17 +164,14 @@ def run(args: argparse.Namespace) -> int:
             predictor=simbridge.predict_stride,
             full_model=simbridge.full_model_for_table,
         ).start()
+        # the bus last: the robot's clock starts when it streams, and the arming below starts
+        # the lab heartbeat it needs within 0.5 s
+        src.start()
         fox = start_foxglove(args, profile, src)
-        # The robot starts armed in flight (a disarmed robot just falls over), and the app arms
-        # it at once, which starts the lab heartbeat it needs to stay armed.
-        robot = SimulatedRobot(profile, body, channel, seed=args.seed, armed=not args.no_arm)
-        if args.stats_json:
-            robot.add_listener(lambda fb: _count_ids(sent, fb))
-        robot.start()
         if not args.no_arm:
             session.arm_locally()
         extra = [
-            f"  simulated robot:       {body.label} body on {channel}"
+            f"  simulated robot:       {body.label} body, its own process, on {channel}"
             + ("" if args.no_arm or not session.control.can_arm else " (armed by the demo)"),
             f"  recording:             {record}" if record else "  recording:             off",
             *fox[2],
@@ -178,12 +185,12 @@ def run(args: argparse.Namespace) -> int:
         if session is not None:
             session.stop()
         if args.stats_json and robot is not None and src is not None:
-            _stop_robot_first(robot, src, sent)
+            sent = _stop_robot_first(robot, src)
         stop_foxglove(fox[0], fox[1])  # before the source: its last rows go into the recording
         if src is not None:
             src.stop()
         if args.stats_json and src is not None:
-            _write_stats(Path(args.stats_json), sent, robot, src)
+            _write_stats(Path(args.stats_json), sent, src)
         if robot is not None:
             robot.stop()
     return RecorderWatch(src).exit_code()
@@ -215,32 +222,27 @@ class RecorderWatch:
         return 0
 
 
-def _count_ids(counts: dict[int, int], fb: object) -> None:
-    """Add a block of sent frames to per-ID counts (the robot's send listener)."""
-    import numpy as np
-
-    ids, n = np.unique(fb.arb_id, return_counts=True)  # type: ignore[attr-defined]
-    for a, c in zip(ids.tolist(), n.tolist(), strict=True):
-        counts[a] = counts.get(a, 0) + c
-
-
-def _stop_robot_first(robot: object, src: object, sent: dict[int, int]) -> None:
-    """Stop the producer before the recorder, and wait (<= 3 s) until every frame it sent is in."""
-    robot.stop()  # type: ignore[attr-defined]
+def _stop_robot_first(robot: Any, src: Any) -> dict:
+    """Stop the producer before the recorder, and wait (<= 3 s) until every frame it sent is in;
+    the robot's own count of what it sent."""
+    robot.stop()
+    sent = robot.sent_report()
+    total = sum(sent.get("per_id", {}).values())
     end = time.monotonic() + 3.0
-    while src.stats().received < sum(sent.values()) and time.monotonic() < end:  # type: ignore[attr-defined]
+    while src.stats().received < total and time.monotonic() < end:
         time.sleep(0.05)
+    return sent
 
 
-def _write_stats(path: Path, sent: dict[int, int], robot: object, src: object) -> None:
+def _write_stats(path: Path, sent: dict, src: Any) -> None:
     """The --stats-json summary: frames sent per ID by the robot, received and recorded by us."""
     import json
 
-    s = src.stats()  # type: ignore[attr-defined]
+    s = src.stats()
     doc = {
-        "robot_sent_per_id": {str(k): v for k, v in sorted(sent.items())},
-        "robot_frames_sent": robot.stats.frames_sent,  # type: ignore[attr-defined]
-        "robot_send_errors": robot.stats.send_errors,  # type: ignore[attr-defined]
+        "robot_sent_per_id": {str(k): v for k, v in sorted(sent.get("per_id", {}).items())},
+        "robot_frames_sent": sent.get("frames_sent"),
+        "robot_send_errors": sent.get("send_errors"),
         "received": s.received,
         "overflow": s.overflow,
         "recorded_frames": s.recorded_frames,

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import math
 import sys
 import time
@@ -146,6 +148,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="allow --serve on a non-loopback address (anyone reaching it can arm the robot)",
     )
+    # internal, for `jerboa-lab demo`, which runs the robot in a child process of its own
+    live.add_argument("--lifeline", action="store_true", help=argparse.SUPPRESS)
+    live.add_argument("--await-client", action="store_true", help=argparse.SUPPRESS)
+    live.add_argument("--sent-json", metavar="FILE", help=argparse.SUPPRESS)
     f = p.add_argument_group("file")
     f.add_argument("-o", "--output", default=None, metavar="FILE", help=".mcap, .log, .asc, .blf")
     f.add_argument(
@@ -331,8 +337,14 @@ def run_live(
         allow_remote_serve=args.serve_remote,
         allow_hardware=args.real_bus,
         sim_overrides=overrides,
+        await_client=bool(args.await_client and serve is not None),
     )
+    sent: dict[int, int] = {}
+    if args.sent_json:
+        robot.add_listener(lambda fb: count_ids(sent, fb))
     robot.start()
+    if args.lifeline:
+        watch_lifeline(robot)
     where = []
     if args.can:
         where.append(f"bus {args.can}")
@@ -366,6 +378,11 @@ def run_live(
         robot.stop()
         if sys.stderr.isatty():
             print(file=sys.stderr)
+        if args.sent_json:
+            st = robot.stats
+            doc = {"per_id": {str(k): v for k, v in sorted(sent.items())}}
+            doc.update(frames_sent=st.frames_sent, send_errors=st.send_errors)
+            Path(args.sent_json).write_text(json.dumps(doc))
     st = robot.stats
     print(
         f"jerboa-lab: stopped after {st.ticks * robot.dt:.2f} s: {st.frames_sent} frames sent, "
@@ -380,6 +397,29 @@ def run_live(
         file=sys.stderr,
     )
     return 0
+
+
+def count_ids(counts: dict[int, int], fb: Any) -> None:
+    """Add a block of sent frames to per-ID counts (a robot's send listener)."""
+    import numpy as np
+
+    ids, n = np.unique(fb.arb_id, return_counts=True)
+    for a, c in zip(ids.tolist(), n.tolist(), strict=True):
+        counts[a] = counts.get(a, 0) + c
+
+
+def watch_lifeline(robot: Any) -> None:
+    """Stop the robot when standard input ends: the parent that started this process closed
+    it or died (even by kill -9), and a simulated robot nobody watches must not run on."""
+    import threading
+
+    def wait_eof() -> None:
+        with contextlib.suppress(Exception):
+            while sys.stdin.buffer.read(4096):
+                pass
+        robot.stop_soon()
+
+    threading.Thread(target=wait_eof, name="sim-lifeline", daemon=True).start()
 
 
 def run_to_file(

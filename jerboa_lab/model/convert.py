@@ -124,6 +124,11 @@ def frames_elapsed(t: np.ndarray, counter: np.ndarray, period_s: float) -> np.nd
     return elapsed_from_steps(np.diff(t), np.diff(np.asarray(counter, np.int64)), period_s)
 
 
+SEARCH_BELOW = 512
+"""Grids shorter than this are searched (count_at_or_before): the histogram's fixed cost is
+larger than ``m log n`` there (measured: 69 against 3 us for a 40-sample live append)."""
+
+
 def count_at_or_before(tf: np.ndarray, tg: np.ndarray, eps: float = 0.0) -> np.ndarray:
     """``np.searchsorted(tf, tg + eps, side="right")`` for sorted ``tf`` and an ascending grid
     ``tg``, in O(len(tf) + len(tg)) instead of O(len(tg) log len(tf)).
@@ -134,7 +139,8 @@ def count_at_or_before(tf: np.ndarray, tg: np.ndarray, eps: float = 0.0) -> np.n
     indices, cumulated, is the count at every grid time: identical to the search.
     """
     m, n = len(tg), len(tf)
-    if m < 2 or n == 0 or not (np.isfinite(tf[0]) and np.isfinite(tf[-1])):
+    # short grids (live appends: tens of samples) are cheaper searched than histogrammed
+    if m < SEARCH_BELOW or n == 0 or not (np.isfinite(tf[0]) and np.isfinite(tf[-1])):
         return np.searchsorted(tf, tg + eps, side="right")
     g0 = float(tg[0])
     step = (float(tg[-1]) - g0) / (m - 1)
@@ -462,6 +468,7 @@ def frames_to_telemetry(
     t_end_unix: float | None = None,
     unwrap_hints: Mapping[str, float] | None = None,
     grid_start: int = 0,
+    accounting: bool = True,
 ) -> Telemetry:
     """Convert CAN frames of the profile's bus to the canonical :class:`Telemetry` table.
 
@@ -470,7 +477,8 @@ def frames_to_telemetry(
     ``unwrap_hints`` ("Boom.yaw", "<Message>.position", "ControllerState.stride" -> previous
     unwrapped raw count, or ``(t_unix, count)`` of one frame) keeps modular signals continuous
     across incremental calls; each last frame's ``(t_unix, count)`` is returned in
-    ``meta.extra["unwrap_last"]``.
+    ``meta.extra["unwrap_last"]``. ``accounting=False`` leaves the meta's per-message drop,
+    duplicate and gap counts out (the live converter keeps its own, from the whole session).
     """
     codec = profile.codec
     split = codec.split(frames) if isinstance(frames, FrameBatch) else frames
@@ -551,6 +559,10 @@ def frames_to_telemetry(
         meta.frame_counts[name] = len(tf)
         p = period(name)
         dtf = np.diff(tf)  # one difference of the frame times, shared by every check below
+        if not accounting:
+            br = _bracket(tf, tg, thr(name), p, hold, dtf)
+            cols[f"valid_{group}"] = br.valid
+            return br
         if p and "counter" in raw and len(tf) > 1:
             el = elapsed_from_steps(dtf, np.diff(np.asarray(raw["counter"], np.int64)), p)
             drops = int(np.clip(el - 1, 0, None).sum())
@@ -866,6 +878,23 @@ def signals_to_telemetry(
 # ----------------------------------------------------------------------------------- live
 
 
+def _id_table(ids: np.ndarray) -> np.ndarray | None:
+    """A lookup table of standard (11-bit) IDs for :func:`_member`; None if any ID is longer."""
+    if len(ids) and int(ids.max()) >= 2048:
+        return None
+    table = np.zeros(2048, bool)
+    table[ids] = True
+    return table
+
+
+def _member(arb_id: np.ndarray, ids: np.ndarray, table: np.ndarray | None) -> np.ndarray:
+    """``np.isin(arb_id, ids)``, by table lookup when every ID is a standard one (the live
+    converter asks this of every batch: the sort inside isin was a tenth of its time)."""
+    if table is None:
+        return np.isin(arb_id, ids)
+    return table[np.minimum(arb_id, 2047)] & (arb_id < 2048)
+
+
 class LiveTelemetry:
     """Append-only telemetry built incrementally from live frames, keeping the last ``keep_s``.
 
@@ -913,6 +942,8 @@ class LiveTelemetry:
             ],
             np.uint32,
         )
+        self._known_lut = _id_table(self._known_ids)
+        self._gain_lut = _id_table(self._gain_ids)
         self._next_k = 0  # next grid index to append
         self._hints: dict[str, float] = {}
         self._buf = RowBuffer(max(1, int(round(keep_s * self.rate))))
@@ -945,7 +976,7 @@ class LiveTelemetry:
     def _data_of_known(self, frames: FrameBatch) -> np.ndarray:
         fl = frames.flags
         special = (fl & (FrameFlags.ERROR | FrameFlags.REMOTE | FrameFlags.EXTENDED)) != 0
-        return np.isin(frames.arb_id, self._known_ids) & ~special
+        return _member(frames.arb_id, self._known_ids, self._known_lut) & ~special
 
     def _count_unknown(self, frames: FrameBatch) -> None:
         """Unknown IDs, as Codec.split counts them, once per fed frame (not per re-read)."""
@@ -961,7 +992,7 @@ class LiveTelemetry:
         frames = frames.take(self._data_of_known(frames))
         if not len(frames):
             return frames
-        gain = np.isin(frames.arb_id, self._gain_ids)
+        gain = _member(frames.arb_id, self._gain_ids, self._gain_lut)
         sub = frames.data[:, 0].astype(np.int64) * 2 + (frames.data[:, 2] <= 1)
         key = frames.arb_id.astype(np.int64) * 1024 + np.where(gain, sub, 0)
         _, first_rev = np.unique(key[::-1], return_index=True)
@@ -994,6 +1025,7 @@ class LiveTelemetry:
             t_end_unix=self.t0 + k_hi / self.rate,
             unwrap_hints=self._hints,
             grid_start=g0,
+            accounting=False,  # the session's counts come from FrameAccounting (ingest)
         )
         self._accumulate(tel.meta)
         self._hints.update(tel.meta.extra.get("unwrap_last", {}))

@@ -152,6 +152,7 @@ class SimulatedRobot:
         sim_overrides: Mapping[str, Any] | None = None,
         bus: Any = None,
         max_lag_s: float = MAX_LAG_S,
+        await_client: bool = False,
     ) -> None:
         from jerboa_lab.sim2d.headless import SimLoop
 
@@ -190,6 +191,9 @@ class SimulatedRobot:
         self.max_lag_s = float(max_lag_s)
         self._serve = serve
         self._allow_remote_serve = allow_remote_serve
+        if await_client and serve is None:
+            raise ConfigError("await_client needs serve=(host, port)")
+        self._await_client = await_client
         self._bus = bus
         self._own_bus = bus is None
         self.server: Any = None
@@ -261,6 +265,10 @@ class SimulatedRobot:
             with contextlib.suppress(Exception):
                 self._bus.shutdown()
             self._bus = None
+
+    def stop_soon(self) -> None:
+        """Ask the loop to stop, without waiting (safe from any thread; :meth:`stop` cleans up)."""
+        self._stop.set()
 
     def __enter__(self) -> SimulatedRobot:
         return self.start()
@@ -350,8 +358,21 @@ class SimulatedRobot:
             self._error = e
             self._stop.set()
 
+    def _await_first_client(self) -> None:
+        """Hold simulated time at its start until a socketcand client streams (``await_client``):
+        the robot of a demo in another process is not left hopping (nor falling) unheard, and
+        every frame it sends reaches that client. Time is then anchored on the wall clock anew."""
+        while not self._stop.is_set() and self.server.streaming_clients() == 0:
+            self._stop.wait(0.01)
+        self._wall0 = time.monotonic() - self.loop.t
+        self.t0_unix = time.time() - self.loop.t
+        assert self._gen is not None
+        self._gen.t0_unix = self.t0_unix
+
     def _run(self) -> None:
         assert self._gen is not None
+        if self._await_client:
+            self._await_first_client()
         rows: list[dict[str, Any]] = []
         replies: list[tuple[float, str, dict[str, float]]] = []
         loop, fw = self.loop, self.firmware

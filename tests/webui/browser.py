@@ -133,6 +133,19 @@ def button(page, name: str):
     return page.get_by_role("button", name=name, exact=True)
 
 
+def mouse_click(page, locator, timeout_s: float = 60.0) -> None:
+    """Press the mouse on the middle of an element, as a hand does.
+
+    ``locator.click`` also waits, after the click, for any navigation it may have scheduled;
+    on a page whose main thread is saturated (two dashboards on a loaded 2-core machine) that
+    wait alone can pass 30 s although the click was delivered. A mouse press at the element's
+    place is the same input event, without that wait."""
+    locator.wait_for(state="visible", timeout=timeout_s * 1000)
+    box = locator.bounding_box(timeout=timeout_s * 1000)
+    assert box is not None, "the element has no box on screen"
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+
+
 def wait_until(cond, timeout_s: float = 120.0, what: str = "a condition", page=None) -> None:
     """Poll ``cond()`` until true (a wait on a condition, not a fixed sleep)."""
     end = time.monotonic() + timeout_s

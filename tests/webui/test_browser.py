@@ -23,6 +23,7 @@ from .browser import (
     dismiss_notifications,
     have_browser,
     jerboa_lab,
+    mouse_click,
     screenshot,
     text_of,
 )
@@ -139,7 +140,7 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
         page2.goto(run.url)
         button(page2, "E-STOP").wait_for(timeout=60_000)
         marks["estop"] = time.time()
-        button(page2, "E-STOP").click()
+        mouse_click(page2, button(page2, "E-STOP"))
         text_of(page2, "E-STOPPED")
         time.sleep(2.0)
         screenshot(page2, "demo-03-estopped")
