@@ -241,7 +241,10 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
                 page.add_init_script(ARRIVAL_HOOK)
                 page.goto(f"http://127.0.0.1:{port}")
                 page.get_by_text("newest frame:").first.wait_for(timeout=60_000)
-                time.sleep(3.0)  # warm-up: first analysis, figure worker start
+                # warm-up: the first analysis, the figure worker's start, and the page's own start
+                # (building the GUI and the 3-D view in software GL keeps its main thread busy
+                # for 5-10 s on this machine, and the updates queued meanwhile are drawn after)
+                time.sleep(12.0)
                 page.evaluate(OBSERVER)
                 cdp = page.context.new_cdp_session(page)
                 cdp.send("Performance.enable")
@@ -271,6 +274,9 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
             proc.terminate()
             proc.wait(timeout=30)
     load = os.getloadavg()[0]
+    if os.environ.get("JERBOA_BENCH_WINDOWS"):  # each window's figures, for a closer look
+        for i, w in enumerate(wins):
+            print(f"window {i + 1}: " + ", ".join(f"{k} {v:.3g}" for k, v in w.items()))
 
     def med(k: str) -> float:
         return statistics.median(w[k] for w in wins)

@@ -115,8 +115,14 @@ def status_banner(st: timeline.TimelineState | None, age_s: float | None) -> str
     ``age_s``: seconds since the newest frame arrived (None: no frame yet). Older than
     :data:`views.STALE_AFTER_S`: **STALE**. Otherwise **live** (with the timeline's pause or
     review of the buffer), or for a replay **replay** / **replay · paused** / **end of
-    replay** / **replay · press Play**, per the timeline ``st``.
+    replay** / **replay · press Play**, per the timeline ``st``. A session with nothing to
+    show (``dashboard --compare`` alone: an empty replay) says so instead of STALE.
     """
+    if age_s is None and st is not None and not st.live and st.t_end <= st.t_start:
+        return (
+            "**no live data in this session**: it compares recordings (the Compare tab). "
+            "Start the dashboard with `--can` or `--replay` to watch a robot here."
+        )
     if age_s is None or age_s > views.STALE_AFTER_S:
         age = "" if age_s is None else f" for {age_s:.1f} s"
         return f"### ⚠ STALE — no data{age}"

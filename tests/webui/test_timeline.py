@@ -449,3 +449,20 @@ def test_dashboard_replay_flags(frames, profile, tmp_path, capsys):
     assert f"replay:                {rec} at 1x (loop), press Play" in capsys.readouterr().out
     assert main([*argv[:-1], str(free_port()), "--speed", "2"]) == 0
     assert "at 2x, starts with the first browser" in capsys.readouterr().out
+
+
+def test_a_compare_only_session_says_it_has_no_live_data_instead_of_stale(tel):
+    """``dashboard --compare`` alone runs on an empty replay: the Live tab says what the session
+    is for, not "STALE"; a live feed without frames, or a replay that has rows, still warns."""
+    from jerboa_lab.model.telemetry import Telemetry
+    from jerboa_lab.webui.dashboard import status_banner
+
+    empty = ReplayFeed(Telemetry.empty(), label="compare")
+    banner = status_banner(empty.timeline.state(), None)
+    assert "no live data in this session" in banner and "STALE" not in banner
+    assert "--can" in banner and "--replay" in banner
+    live = Timeline(live=True, clock=FakeClock())
+    assert "STALE" in status_banner(live.state(0.0, 0.0), None)  # live, no frame yet
+    assert "STALE" in status_banner(None, None)  # a live feed before its first frame
+    playing = ReplayFeed(tel, speed=1.0, clock=FakeClock())
+    assert "STALE" in status_banner(playing.timeline.state(), 5.0)  # rows, but none lately
