@@ -118,15 +118,23 @@ def _ok(r: subprocess.CompletedProcess) -> None:
 def inputs(tmp_path_factory) -> Path:
     """Every input file an example names, made once from the simulator."""
     d = tmp_path_factory.mktemp("inputs")
-    for body, name in (("planar", "run.mcap"), ("point-mass", "point-mass.mcap"),
-                       ("vertical", "vertical.mcap"), ("planar", "planar.mcap")):  # fmt: skip
-        _ok(_cli(["sim", "--body", body, "--duration", "3", "-o", name, "--no-progress"], d))
-    shutil.copy(d / "run.mcap", d / "session.mcap")
-    data = (d / "run.mcap").read_bytes()  # a recording cut short, as by a killed recorder
-    (d / "killed.mcap").write_bytes(data[: int(len(data) * 0.6)])
-    _ok(_cli(["convert", "run.mcap", "-o", "run.log"], d))
-    _ok(_cli(["convert", "run.mcap", "-o", "capture.asc"], d))
-    _ok(_cli(["sim", "--still", "--duration", "5", "-o", "fixture.mcap", "--no-progress"], d))
+    sims = [["sim", "--body", body, "--duration", "3", "-o", name, "--no-progress"]
+            for body, name in (("planar", "run.mcap"), ("point-mass", "point-mass.mcap"),
+                               ("vertical", "vertical.mcap"), ("planar", "planar.mcap"))]  # fmt: skip
+    sims.append(["sim", "--still", "--duration", "5", "-o", "fixture.mcap", "--no-progress"])
+    sims.append(["profile", "--export", "exported"])
+    with ThreadPoolExecutor(max_workers=3) as pool:  # independent commands: three at a time
+        for r in list(pool.map(lambda a: _cli(a, d), sims)):
+            _ok(r)
+        shutil.copy(d / "run.mcap", d / "session.mcap")
+        data = (d / "run.mcap").read_bytes()  # a recording cut short, as by a killed recorder
+        (d / "killed.mcap").write_bytes(data[: int(len(data) * 0.6)])
+        converts = [
+            ["convert", "run.mcap", "-o", "run.log"],
+            ["convert", "run.mcap", "-o", "capture.asc"],
+        ]
+        for r in list(pool.map(lambda a: _cli(a, d), converts)):
+            _ok(r)
     shutil.copy(d / "fixture.mcap", d / "still.mcap")  # sim --help's calibrate line reads it
     for sub in ("logs", "day2", "archive/2026"):
         (d / sub).mkdir(parents=True)
@@ -136,16 +144,19 @@ def inputs(tmp_path_factory) -> Path:
     shutil.copy(d / "point-mass.mcap", d / "day2" / "run.mcap")
     shutil.copy(ROOT / "examples" / "decoded-signals.mcap", d / "bag.mcap")
     shutil.copy(ROOT / "examples" / "mapping-decoded.toml", d / "map.toml")
-    _ok(_cli(["profile", "--export", "exported"], d))
     toml = next((d / "exported").glob("*.toml"))
     for f in (d / "exported").iterdir():
         shutil.copy(f, d / (("my-robot" + f.suffix) if f == toml else f.name))
-    if "catalog" in COMMANDS:  # the catalog's query examples read the lab's catalog
-        _ok(_cli(["catalog", "logs/", "-o", "lab.duckdb", "--no-progress"], d))
     from tests.analysis.test_inertia_cli import hang_log
 
-    hang_log(d / "hang.log", seconds=14.0)
-    _ok(_cli(["convert", "hang.log", "-o", "hang.mcap"], d))
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the catalog's query examples read the lab's catalog (built beside the hanging log)
+        catalog = ["catalog", "logs/", "-o", "lab.duckdb", "--no-progress"]
+        cat = pool.submit(_cli, catalog, d) if "catalog" in COMMANDS else None
+        hang_log(d / "hang.log", seconds=14.0)
+        _ok(_cli(["convert", "hang.log", "-o", "hang.mcap"], d))
+        if cat is not None:
+            _ok(cat.result())
     return d
 
 
