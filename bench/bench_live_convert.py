@@ -20,26 +20,13 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import Result, machine  # noqa: E402
+from common import Result, machine, sim_recording  # noqa: E402
 
-T0 = 1_765_000_000.0
 WINDOW_S = 5.2  # Dashboard.update: max(window_s, TRACE_S) + 0.2
-
-
-def _recording(seconds: float) -> Path:
-    from jerboa_lab.cli import main
-
-    p = Path(tempfile.gettempdir()) / f"jerboa-bench-live-convert-{int(seconds)}.mcap"
-    if not p.exists():
-        argv = ["sim", "--body", "point-mass", "--duration", str(seconds), "--seed", "1",
-                "--start-time", str(T0), "--no-progress", "-o", str(p)]  # fmt: skip
-        assert main(argv) == 0
-    return p
 
 
 def _per_call_ms(frames, profile, batch_s: float) -> list[float]:
@@ -64,7 +51,7 @@ def run(seconds: float = 20.0, batch_ms: float = 33.0, repeats: int = 3) -> list
     from jerboa_lab.model.profile import load_profile
 
     profile = load_profile()
-    frames, _ = read_frames(_recording(seconds))
+    frames, _ = read_frames(sim_recording("point-mass", seconds, "live-convert"))
     frames = frames.sorted_by_time()
     batch_s = batch_ms / 1000.0
 

@@ -21,20 +21,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import Result, machine  # noqa: E402
-
-T0 = 1_765_000_000.0
-
-
-def _recording(seconds: float) -> Path:
-    from jerboa_lab.cli import main
-
-    p = Path(tempfile.gettempdir()) / f"jerboa-bench-ros2-{int(seconds)}.mcap"
-    if not p.exists():
-        argv = ["sim", "--body", "planar", "--duration", str(seconds), "--seed", "1",
-                "--start-time", str(T0), "--no-progress", "-o", str(p)]  # fmt: skip
-        assert main(argv) == 0
-    return p
+from common import Result, machine, sim_recording  # noqa: E402
 
 
 def run(seconds: float = 10.0) -> list[Result]:
@@ -42,7 +29,7 @@ def run(seconds: float = 10.0) -> list[Result]:
     from jerboa_lab.exports import ros2
     from jerboa_lab.ingest import read_frames
 
-    src = _recording(seconds)
+    src = sim_recording("planar", seconds, "ros2")
     frames, _ = read_frames(src)
     frames = frames.sorted_by_time()
     tel = jerboa_lab.load(src)

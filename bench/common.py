@@ -5,9 +5,11 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 
@@ -70,3 +72,20 @@ def machine() -> str:
     except OSError:
         pass
     return f"{cpu}, {os.cpu_count()} cores, {mem} RAM, Python {platform.python_version()}, {platform.system()}"
+
+
+SIM_T0 = 1_765_000_000.0  # the fixed start time of the benchmarks' simulated recordings
+
+
+def sim_recording(body: str, seconds: float, tag: str) -> Path:
+    """A simulated recording (seed 1, start ``SIM_T0``) in the temp directory, made once per
+    ``tag``, ``body`` and length and reused by later runs."""
+    from jerboa_lab.cli import main
+
+    p = Path(tempfile.gettempdir()) / f"jerboa-bench-{tag}-{body}-{int(seconds)}.mcap"
+    if not p.exists():
+        argv = ["sim", "--body", body, "--duration", str(seconds), "--seed", "1",
+                "--start-time", str(SIM_T0), "--no-progress", "-o", str(p)]  # fmt: skip
+        if main(argv) != 0:
+            raise RuntimeError(f"could not simulate {p}")
+    return p
