@@ -109,14 +109,13 @@ class RobotProcess:
         with contextlib.suppress(OSError):
             if p.stdin is not None:
                 p.stdin.close()
-        for signal_it in (None, p.terminate, p.kill):
-            if signal_it is not None:
-                signal_it()
+        for escalate in (p.terminate, p.kill):
             try:
                 p.wait(timeout_s)
-                break
+                return
             except subprocess.TimeoutExpired:
-                continue
+                escalate()
+        p.wait(timeout_s)
 
     def sent_report(self) -> dict:
         """After :meth:`stop` (with ``count_sent``): ``per_id`` (arbitration ID -> frames sent),
