@@ -495,7 +495,8 @@ def template_return_maps(
     return out
 
 
-def _fmt_eigs(e: np.ndarray | None) -> str:
+def format_eigenvalues(e: np.ndarray | None) -> str:
+    """Eigenvalues as the verdict tables print them ("-" for none)."""
     if e is None:
         return "-"
     e = np.atleast_1d(e)
@@ -536,10 +537,10 @@ def verdict_cells(rm: ReturnMap) -> tuple[str, tuple[float, float] | None, str, 
         return f"n/a ({rm.degenerate})", None, "n/a", "n/a", "-", ""
     lo, hi = rm.radius_ci
     ci = (float(lo), float(hi)) if np.isfinite(lo) else None
-    eig = "-" if rm.verdict == "not enough strides" else _fmt_eigs(rm.eigenvalues)
+    eig = "-" if rm.verdict == "not enough strides" else format_eigenvalues(rm.eigenvalues)
     agree, why = _agree_text(rm)
     return (
-        eig, ci, _fmt_eigs(rm.predicted_eigenvalues), _fmt_eigs(rm.full_model_eigenvalues), agree,
+        eig, ci, format_eigenvalues(rm.predicted_eigenvalues), format_eigenvalues(rm.full_model_eigenvalues), agree,
         why,
     )  # fmt: skip
 

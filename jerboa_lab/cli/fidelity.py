@@ -94,12 +94,12 @@ def _f(v: float, nd: int = 3) -> str:
 
 
 def _eigs(e: Any) -> str:
-    from jerboa_lab.analysis.returnmaps import _fmt_eigs
+    from jerboa_lab.analysis.returnmaps import format_eigenvalues
 
     if e is None:
         return "-"
     e = np.atleast_1d(np.asarray(e))
-    return _fmt_eigs(e) if np.isfinite(np.abs(e)).all() else "-"
+    return format_eigenvalues(e) if np.isfinite(np.abs(e)).all() else "-"
 
 
 def _mean_ci(x: np.ndarray) -> tuple[float, float, float]:

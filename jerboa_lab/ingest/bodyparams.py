@@ -77,12 +77,13 @@ def parse_set(items: Iterable[str]) -> dict[str, Any]:
     return out
 
 
-def _flatten(doc: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten_keys(doc: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested tables as dotted keys (``{"a": {"b": 1}}`` -> ``{"a.b": 1}``), values unchanged."""
     out: dict[str, Any] = {}
     for k, v in doc.items():
         key = f"{prefix}{k}"
         if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "."))
+            out.update(flatten_keys(v, key + "."))
         else:
             out[key] = v
     return out
@@ -99,7 +100,7 @@ def read_sidecar(log: str | Path) -> tuple[dict[str, Any], Path | None]:
         raise ConfigError(f"{path}: cannot read the log's sidecar file: {e}") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: invalid TOML: {e}") from None
-    flat = _flatten(doc)
+    flat = flatten_keys(doc)
     bad = [k for k in flat if "." not in k]
     if bad:
         raise ConfigError(

@@ -76,6 +76,11 @@ def jerboa_lab(args: Sequence[str], port: int, tmp: Path):
     try:
         run.wait_ready()
         yield run
+    except BaseException:
+        # what the app said goes into the failure report (pytest shows a test's stdout)
+        tail = run.output().splitlines()[-60:]
+        print(f"--- jerboa-lab {' '.join(args)} said (last {len(tail)} lines):", *tail, sep="\n")
+        raise
     finally:
         stop_process(proc)
 

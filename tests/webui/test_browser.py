@@ -92,14 +92,26 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
         text_of(page, "does not replace the robot's hardware kill switch")
         assert page.locator("canvas").count() >= 5  # the 3-D scene and the uPlot charts
         check_not_faulted(page)
-        text_of(page, r"Robot: (stance|flight)")
+        if "FAULT" in text_of(page, r"Robot: \**(stance|flight|FAULT)"):
+            screenshot(page, "demo-faulted")  # it faulted while the page loaded
+            raise RobotFaulted
+        # The plots advance with the robot's frames. A page starting on a loaded 2-core machine
+        # without a GPU can hold its main thread for 10 s at a time (the 3-D view's software
+        # renders read back at each frame: docs/webui.md, Performance), hence the long wait.
         t1 = newest_frame(page)
         t2 = t1
-        end = time.monotonic() + 60
+        end = time.monotonic() + 120
         while t2 <= t1 and time.monotonic() < end:
             time.sleep(0.5)
             t2 = newest_frame(page)
-        assert t2 > t1  # the plots advance with the robot's frames
+        if t2 <= t1:
+            shot = screenshot(page, "demo-frozen")
+            said = [ln for ln in page.inner_text("body").splitlines() if ln.strip()][:40]
+            alive = "running" if run.proc.poll() is None else f"exited {run.proc.returncode}"
+            raise AssertionError(
+                f"no frame newer than {t1} in 120 s (demo {alive}; {shot}); the page:\n"
+                + "\n".join(said)
+            )
         screenshot(page, "demo-01-loaded")
 
         # Locked without the token: the buttons are disabled and clicking does nothing.

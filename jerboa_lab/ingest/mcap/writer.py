@@ -34,6 +34,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from jerboa_lab.ingest.bodyparams import flatten_keys
 from jerboa_lab.ingest.mcap.channels import (
     DECODED_PREFIX,
     EVENT_JSONSCHEMA,
@@ -144,15 +145,9 @@ def _ns(t: float) -> int:
     return max(int(round(t * 1e9)), 0) if np.isfinite(t) else 0
 
 
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
-    out: dict[str, str] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = json.dumps(v) if not isinstance(v, str) else v
-    return out
+def _flatten(d: Mapping[str, Any]) -> dict[str, str]:
+    """Dotted keys with string values (MCAP metadata holds strings; others as JSON)."""
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in flatten_keys(d).items()}
 
 
 # ------------------------------------------------------------------------------ writer
