@@ -43,7 +43,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from common import Result  # noqa: E402
 
-from jerboa_lab.webui.headless_browser import CHROMIUM  # noqa: E402
+from jerboa_lab.webui.headless_browser import CHROMIUM, GL_COUNTER  # noqa: E402
 from jerboa_lab.webui.headless_browser import CHROMIUM_ARGS as ARGS  # noqa: E402
 
 VIEW = (1600, 1000)
@@ -82,23 +82,6 @@ OBSERVER = """
 """
 
 
-GL_COUNTER = """
-(() => {
-  // count the browser frames in which the 3-D view rendered (any WebGL clear in that frame;
-  // a render issues several, all within one animation frame)
-  window.__gl = 0;
-  let last = null;
-  for (const C of [window.WebGL2RenderingContext, window.WebGLRenderingContext]) {
-    if (!C) continue;
-    const clear = C.prototype.clear;
-    C.prototype.clear = function (...a) {
-      const f = document.timeline.currentTime;
-      if (f !== last) { window.__gl++; last = f; }
-      return clear.apply(this, a);
-    };
-  }
-})();
-"""
 
 
 ARRIVAL_HOOK = """
@@ -204,7 +187,7 @@ def _arrivals(marks: list, arrivals: dict[str, float]) -> dict[str, float]:
     return {"main_p50": percentile(ages, 50), "main_p95": percentile(ages, 95)}
 
 
-def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
+def run(repeats: int = 5, seconds: float = 8.0, view_3d: bool = False) -> list[Result]:
     """Measure ``repeats`` consecutive windows of ``seconds`` on one demo + browser."""
     from playwright.sync_api import sync_playwright
 
@@ -224,6 +207,7 @@ def run(repeats: int = 5, seconds: float = 8.0) -> list[Result]:
                 str(tmp / "bench.mcap"),
                 "--duration",
                 str(repeats * seconds + 90),
+                *(["--3d-view"] if view_3d else []),
             ],
             stdout=log,
             stderr=subprocess.STDOUT,
@@ -332,10 +316,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="number of windows")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--viewport", default="1600x1000", help="browser window WIDTHxHEIGHT")
+    ap.add_argument(
+        "--3d-view", dest="view_3d", action="store_true", help="the demo with its 3-D view shown"
+    )
     a = ap.parse_args()
     global VIEW
     VIEW = tuple(int(v) for v in a.viewport.split("x"))  # type: ignore[assignment]
-    results = run(repeats=a.repeats, seconds=a.seconds)
+    results = run(repeats=a.repeats, seconds=a.seconds, view_3d=a.view_3d)
     for r in results:
         print(f"{r.name}: {r.ours:.3g} {r.unit} (target {r.target}) {r.spread} {r.note}")
     if a.json:

@@ -58,15 +58,28 @@ def add_server_arguments(p: argparse.ArgumentParser) -> None:
         help="folder where the Plots tab saves and lists layouts "
         "(default: ~/.config/jerboa-lab/layouts)",
     )
+    p.add_argument(
+        "--3d-view",
+        dest="view_3d",
+        action="store_true",
+        help="start with the 3-D view shown (default: off, the Live tab's checkbox turns it on; "
+        "a browser without a GPU pays 20-600 ms of its main thread for each of viser's "
+        "once-a-second 3-D frames)",
+    )
 
 
 def layout_options(args: argparse.Namespace) -> dict:
-    """``layouts_dir`` and ``layout`` of a DashboardSession from --layouts / --layout (a bad
-    layout file is a LayoutError naming the file, the key and the problem: exit 1)."""
+    """``layouts_dir``, ``layout`` and ``show_3d`` of a DashboardSession from --layouts /
+    --layout / --3d-view (a bad layout file is a LayoutError naming the file, the key and the
+    problem: exit 1)."""
     from jerboa_lab.webui.layouts import load_layout
 
     layout = load_layout(args.layout) if getattr(args, "layout", None) else None
-    return {"layouts_dir": getattr(args, "layouts", None), "layout": layout}
+    return {
+        "layouts_dir": getattr(args, "layouts", None),
+        "layout": layout,
+        "show_3d": bool(getattr(args, "view_3d", False)),
+    }
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -137,6 +137,24 @@ def status_banner(st: timeline.TimelineState | None, age_s: float | None) -> str
     return f"**replay** ×{st.speed:g}" if st.playing else "**replay · paused**"
 
 
+SCENE_OFF_STYLE = (
+    "<style>"
+    # react-three-fiber's container around viser's WebGL canvas (three.js marks its canvas with
+    # data-engine), shrunk to one hidden pixel: the renderer follows the container's size, so
+    # each frame it still draws is one pixel, and a hidden canvas is not read back
+    "div:has(> div > canvas[data-engine]) { position: absolute !important;"
+    " width: 1px !important; height: 1px !important; visibility: hidden !important; }"
+    "div:has(> div > div > canvas[data-engine])::before {"
+    " content: '3-D view off: tick \"3-D view\" in the Live tab to show it';"
+    " position: absolute; inset: 0; display: flex; align-items: center;"
+    " justify-content: center; font: 14px sans-serif; color: #888; }"
+    "</style>"
+)
+"""The style sheet that hides the 3-D view. viser re-renders its WebGL view once a second
+whether or not anything changed; a browser without a GPU renders it in software and reads
+each frame back, a 20-600 ms stall of the page's main thread (docs/webui.md, Performance)."""
+
+
 def _clock_html(text: str) -> str:
     return f'<div style="font-size:12px;color:#555;padding:0 12px 8px">{text}</div>'
 
@@ -160,8 +178,10 @@ class Dashboard:
         analysis_period_s: float = 2.0,
         analysis_window_s: float = 20.0,
         stride_period_s: float = 0.05,
+        show_3d: bool = False,
     ) -> None:
         self.app = app
+        self.show_3d = show_3d
         self.feed = feed
         self.profile = profile
         self.window_s = window_s
@@ -222,6 +242,8 @@ class Dashboard:
         self._scene(scene)
         # The alarm banner: pinned to the top of the window, over every tab and panel.
         self.alarm_html = gui.add_html("", order=-100.0)
+        # While the 3-D view is off, a style sheet hides viser's WebGL canvas (set_3d_view).
+        self.scene_off_html = gui.add_html(SCENE_OFF_STYLE, order=-99.0, visible=not self.show_3d)
         panel = gui.add_panel()
         with panel.add_tab("Live"):
             self.stale_md = gui.add_markdown("*waiting for data…*")
@@ -230,11 +252,14 @@ class Dashboard:
             gui.add_markdown(
                 "<small>The robot from its right side, following the hip: body pitched by φ1, "
                 "leg to the toe (shortened while compressed), tail, hip path over the last "
-                f"{TRACE_S:.0f} s; red: the simulator's ghost of this stride. The 3-D view is "
-                f"a snapshot, refreshed every {self.scene_period_s:g} s or on request (each "
-                "refresh costs a browser without a GPU a quarter second of 3-D rendering).</small>"
+                f"{TRACE_S:.0f} s; red: the simulator's ghost of this stride. The 3-D view "
+                f"(off at start) is a snapshot, refreshed every {self.scene_period_s:g} s or on "
+                "request; viser renders it once a second as well, which costs a browser "
+                "without a GPU 20-600 ms of its main thread each time.</small>"
             )
-            self.scene_button = gui.add_button("Refresh 3-D view")
+            self.scene_toggle = gui.add_checkbox("3-D view", self.show_3d)
+            self.scene_toggle.on_update(lambda _e: self.set_3d_view(self.scene_toggle.value))
+            self.scene_button = gui.add_button("Refresh 3-D view", disabled=not self.show_3d)
             self.scene_button.on_click(lambda _e: self.request_scene())
             self.timeline_controls = timeline.TimelineControls(
                 gui, self.timeline, window_s=self.window_s, on_window=self.set_window
@@ -421,6 +446,17 @@ class Dashboard:
         """Redraw the 3-D scene at the next page update (the Refresh 3-D view button)."""
         self._scene_t = -math.inf
 
+    def set_3d_view(self, on: bool) -> None:
+        """Show or hide the 3-D view on every page (the Live tab's checkbox); shown, it is
+        redrawn at once."""
+        self.show_3d = bool(on)
+        self.scene_off_html.visible = not self.show_3d
+        self.scene_button.disabled = not self.show_3d
+        if self.scene_toggle.value != self.show_3d:
+            self.scene_toggle.value = self.show_3d
+        if self.show_3d:
+            self.request_scene()
+
     # ------------------------------------------------------------------ loop
     def _on_batch(self, _batch: Any) -> None:
         self._fresh.set()  # the feed's pump thread: keep it short
@@ -528,7 +564,9 @@ class Dashboard:
                 # canvas per render): it is refreshed every ``scene_period_s`` (and when the page
                 # turns stale or live); the 2-D robot, the charts and the text on every update.
                 mono = time.monotonic()
-                if mono - self._scene_t >= self.scene_period_s or stale != self._stale:
+                if self.show_3d and (
+                    mono - self._scene_t >= self.scene_period_s or stale != self._stale
+                ):
                     self._scene_t = mono
                     self._update_scene(view, stale)
                 self._plotted_t = newest

@@ -50,6 +50,8 @@ class DashboardSession:
     """Where the Plots tab saves and finds layouts (None: ~/.config/jerboa-lab/layouts)."""
     layout: Any = None
     """A :class:`~jerboa_lab.webui.layouts.Layout` the Plots tab starts with (``--layout``)."""
+    show_3d: bool = False
+    """Start with the 3-D view shown (``--3d-view``; the Live tab's checkbox switches it)."""
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def start(self) -> DashboardSession:
@@ -90,6 +92,7 @@ class DashboardSession:
                 overlay=ov,
                 layouts_dir=self.layouts_dir,
                 layout=self.layout,
+                show_3d=self.show_3d,
             )
             self.closers.append(self.dashboard.stop)  # safe before start: stops what started
             holder["dash"] = self.dashboard
