@@ -106,10 +106,21 @@ def dismiss_notifications(page) -> None:
         close.nth(i).click()
 
 
-def screenshot(page, name: str) -> Path:
+def screenshot(page, name: str, timeout_s: float = 20.0) -> Path | str:
+    """Save a picture of the page in artifacts/ (for the people reading a run, never evidence).
+
+    A headless chromium without a GPU can take half a minute to hand over the first picture of
+    a second page (measured 34 s, then 0.2 s each); a picture that does not come in
+    ``timeout_s`` is skipped with a note, so an artifact never fails a test of behaviour."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     ARTIFACTS.mkdir(exist_ok=True)
     p = ARTIFACTS / f"{name}.png"
-    page.screenshot(path=str(p))
+    try:
+        page.screenshot(path=str(p), timeout=timeout_s * 1000)
+    except PlaywrightTimeout:
+        print(f"screenshot {name}: none within {timeout_s:g} s (the page drew no frame)")
+        return f"no screenshot of {name}"
     return p
 
 

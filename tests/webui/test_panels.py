@@ -138,7 +138,8 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
     web = open_server(port=free_port())
     try:
         app = LabApp(web, profile, None)
-        dash = Dashboard(app, feed, profile, overlay=None)
+        dash = Dashboard(app, feed, profile, overlay=None, show_3d=True)
+        assert not dash.scene_off_html.visible  # shown: no style sheet hiding it
         time.sleep(1.0)
         dash.update()
         z = dash.plots["height"].data
@@ -173,6 +174,23 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         assert dash.updates == n + 1  # a real page update (new rows)...
         assert dash.body_box.position[2] == -1.0  # ...that left the 3-D scene alone
         dash.request_scene()
+        time.sleep(0.2)
+        dash.update()
+        assert dash.body_box.position[2] == pytest.approx(
+            dash.plots["height"].data[1][-1], abs=0.01
+        )
+        # switched off (the Live tab's checkbox): hidden on every page, and not sent even when
+        # asked; switched on again, redrawn at the next update
+        dash.set_3d_view(False)
+        assert dash.scene_off_html.visible and dash.scene_button.disabled
+        assert not dash.scene_toggle.value
+        dash.body_box.position = (0.0, 0.0, -1.0)
+        dash.request_scene()
+        time.sleep(0.2)
+        dash.update()
+        assert dash.body_box.position[2] == -1.0
+        dash.set_3d_view(True)
+        assert not dash.scene_off_html.visible and not dash.scene_button.disabled
         time.sleep(0.2)
         dash.update()
         assert dash.body_box.position[2] == pytest.approx(
