@@ -32,7 +32,6 @@ import json
 import os
 import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,7 +40,7 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from common import Result  # noqa: E402
+from common import Result, start_demo  # noqa: E402
 
 from jerboa_lab.webui.headless_browser import CHROMIUM, GL_COUNTER  # noqa: E402
 from jerboa_lab.webui.headless_browser import CHROMIUM_ARGS as ARGS  # noqa: E402
@@ -80,8 +79,6 @@ OBSERVER = """
   obs.observe(box, {subtree: true, childList: true, characterData: true});
 }
 """
-
-
 
 
 ARRIVAL_HOOK = """
@@ -194,69 +191,49 @@ def run(repeats: int = 5, seconds: float = 8.0, view_3d: bool = False) -> list[R
     port = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="bench-webui-"))
     wins: list[dict[str, float]] = []
-    with open(tmp / "demo.log", "w") as log:
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "jerboa_lab",
-                "demo",
-                "--port",
-                str(port),
-                "--record",
-                str(tmp / "bench.mcap"),
-                "--duration",
-                str(repeats * seconds + 90),
-                *(["--3d-view"] if view_3d else []),
-            ],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-        )
-        try:
-            end = time.monotonic() + 60
-            while "Jerboa Lab dashboard:" not in (tmp / "demo.log").read_text():
-                if time.monotonic() > end or proc.poll() is not None:
-                    raise RuntimeError((tmp / "demo.log").read_text())
-                time.sleep(0.2)
-            with sync_playwright() as pw:
-                b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-                page = b.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
-                page.add_init_script(GL_COUNTER)
-                page.add_init_script(ARRIVAL_HOOK)
-                page.goto(f"http://127.0.0.1:{port}")
-                page.get_by_text("newest frame:").first.wait_for(timeout=60_000)
-                # warm-up: the first analysis, the figure worker's start, and the page's own start
-                # (building the GUI and the 3-D view in software GL keeps its main thread busy
-                # for 5-10 s on this machine, and the updates queued meanwhile are drawn after)
-                time.sleep(12.0)
-                page.evaluate(OBSERVER)
-                cdp = page.context.new_cdp_session(page)
-                cdp.send("Performance.enable")
-                for _ in range(repeats):
-                    page.evaluate(
-                        "() => { window.__marks = []; window.__gl = 0; window.__arrivals = {}; }"
-                    )
-                    c0, w0 = tree_cpu_s(proc.pid), time.monotonic()
-                    m0 = main_thread_s(cdp)
-                    time.sleep(seconds)
-                    c1, w1 = tree_cpu_s(proc.pid), time.monotonic()
-                    m1 = main_thread_s(cdp)
-                    marks, gl, arr = page.evaluate(
-                        "() => [window.__marks, window.__gl, window.__arrivals]"
-                    )
-                    wins.append(
-                        {
-                            **_window(marks, c0, c1, w0, w1),
-                            "scene": gl / (w1 - w0),
-                            "main_busy": (m1 - m0) / (w1 - w0),
-                            "main_ms_per_update": 1000.0 * (m1 - m0) / max(1, len(marks)),
-                            **_arrivals(marks, arr),
-                        }
-                    )
-                b.close()
-        finally:
-            proc.terminate()
-            proc.wait(timeout=30)
+    args = ["--port", str(port), "--record", str(tmp / "bench.mcap")]
+    args += ["--duration", str(repeats * seconds + 90)] + (["--3d-view"] if view_3d else [])
+    proc = start_demo(args, tmp)
+    try:
+        with sync_playwright() as pw:
+            b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            page = b.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+            page.add_init_script(GL_COUNTER)
+            page.add_init_script(ARRIVAL_HOOK)
+            page.goto(f"http://127.0.0.1:{port}")
+            page.get_by_text("newest frame:").first.wait_for(timeout=60_000)
+            # warm-up: the first analysis, the figure worker's start, and the page's own start
+            # (building the GUI and the 3-D view in software GL keeps its main thread busy
+            # for 5-10 s on this machine, and the updates queued meanwhile are drawn after)
+            time.sleep(12.0)
+            page.evaluate(OBSERVER)
+            cdp = page.context.new_cdp_session(page)
+            cdp.send("Performance.enable")
+            for _ in range(repeats):
+                page.evaluate(
+                    "() => { window.__marks = []; window.__gl = 0; window.__arrivals = {}; }"
+                )
+                c0, w0 = tree_cpu_s(proc.pid), time.monotonic()
+                m0 = main_thread_s(cdp)
+                time.sleep(seconds)
+                c1, w1 = tree_cpu_s(proc.pid), time.monotonic()
+                m1 = main_thread_s(cdp)
+                marks, gl, arr = page.evaluate(
+                    "() => [window.__marks, window.__gl, window.__arrivals]"
+                )
+                wins.append(
+                    {
+                        **_window(marks, c0, c1, w0, w1),
+                        "scene": gl / (w1 - w0),
+                        "main_busy": (m1 - m0) / (w1 - w0),
+                        "main_ms_per_update": 1000.0 * (m1 - m0) / max(1, len(marks)),
+                        **_arrivals(marks, arr),
+                    }
+                )
+            b.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
     load = os.getloadavg()[0]
     if os.environ.get("JERBOA_BENCH_WINDOWS"):  # each window's figures, for a closer look
         for i, w in enumerate(wins):

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -89,3 +91,19 @@ def sim_recording(body: str, seconds: float, tag: str) -> Path:
         if main(argv) != 0:
             raise RuntimeError(f"could not simulate {p}")
     return p
+
+
+def start_demo(args: list[str], tmp: Path, timeout_s: float = 60.0) -> subprocess.Popen:
+    """``python -m jerboa_lab demo ARGS`` logging to ``tmp/demo.log``, once its dashboard is up
+    (RuntimeError with the log if it exits or does not start within ``timeout_s``)."""
+    log_path = tmp / "demo.log"
+    with open(log_path, "w") as log:
+        cmd = [sys.executable, "-m", "jerboa_lab", "demo", *args]
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    end = time.monotonic() + timeout_s
+    while "Jerboa Lab dashboard:" not in log_path.read_text():
+        if time.monotonic() > end or proc.poll() is not None:
+            proc.kill()
+            raise RuntimeError(log_path.read_text())
+        time.sleep(0.2)
+    return proc

@@ -18,14 +18,16 @@ from __future__ import annotations
 import argparse
 import collections
 import json
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS, stop_process
-from jerboa_lab.webui.server import free_port
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import start_demo  # noqa: E402
+
+from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS, stop_process  # noqa: E402
+from jerboa_lab.webui.server import free_port  # noqa: E402
 
 CATEGORIES = ["devtools.timeline", "disabled-by-default-devtools.timeline", "blink", "gpu", "cc"]
 
@@ -55,16 +57,9 @@ def run(seconds: float, after: float, view_3d: bool, out: Path) -> None:
 
     port = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="trace-webui-"))
-    cmd = [sys.executable, "-m", "jerboa_lab", "demo", "--port", str(port), "--no-record"]
-    cmd += ["--duration", str(after + seconds + 60)] + (["--3d-view"] if view_3d else [])
-    with open(tmp / "demo.log", "w") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    args = ["--port", str(port), "--no-record", "--duration", str(after + seconds + 60)]
+    proc = start_demo(args + (["--3d-view"] if view_3d else []), tmp)
     try:
-        end = time.monotonic() + 60
-        while "Jerboa Lab dashboard:" not in (tmp / "demo.log").read_text():
-            if time.monotonic() > end or proc.poll() is not None:
-                raise SystemExit((tmp / "demo.log").read_text())
-            time.sleep(0.2)
         with sync_playwright() as pw:
             b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = b.new_page(viewport={"width": 1600, "height": 1000})

@@ -14,8 +14,8 @@ import pytest
 
 from jerboa_lab.webui.headless_browser import GL_COUNTER
 
-from .browser import browser_page, button, field, have_browser, screenshot, wait_until
-from .test_browser_timeline import LiveLike, drawn_t, gappy_replay, settle
+from .browser import button, field, have_browser, screenshot, wait_until
+from .test_browser_timeline import drawn_t, live_like_page
 
 pytestmark = [
     pytest.mark.browser,
@@ -39,47 +39,27 @@ def gl_frames(page) -> int:
 
 
 def test_3d_view_starts_off_and_its_checkbox_turns_it_on_and_off(profile, tmp_path):
-    from jerboa_lab.webui.app import LabApp
-    from jerboa_lab.webui.dashboard import Dashboard
-    from jerboa_lab.webui.replay import ReplayFeed
-    from jerboa_lab.webui.server import free_port, open_server
+    with live_like_page(profile, tmp_path, speed=1.0, init_script=GL_COUNTER) as (dash, _, page):
+        # Off: one hidden pixel, drawing buffer included, and the charts still advance.
+        assert page.evaluate(CANVAS) == [1, 1, 1, 1]
+        assert page.evaluate(HIDDEN) == "hidden"
+        t0 = drawn_t(page)  # (the replay loops: "advancing" is "drawn at another time")
+        wait_until(lambda: drawn_t(page) != t0, what="the charts advancing", page=page)
+        assert button(page, "Refresh 3-D view").is_disabled()
+        screenshot(page, "3d-01-off")
 
-    src = ReplayFeed(gappy_replay(profile), speed=1.0, loop=True)
-    web = open_server(port=free_port())
-    app = LabApp(web, profile, None)
-    dash = Dashboard(app, LiveLike(src), profile, overlay=None, rate_hz=5.0, layouts_dir=tmp_path)
-    dash.start()
-    try:
-        with browser_page(1400, 1000) as page:
-            page.set_default_timeout(120_000)
-            page.add_init_script(GL_COUNTER)
-            page.goto(f"http://127.0.0.1:{web.port}")
-            page.locator("#jerboa-timeline").wait_for()
-            settle(page)
-            # Off: one hidden pixel, drawing buffer included, and the charts still advance.
-            assert page.evaluate(CANVAS) == [1, 1, 1, 1]
-            assert page.evaluate(HIDDEN) == "hidden"
-            t0 = drawn_t(page)
-            wait_until(lambda: drawn_t(page) > t0 + 1.0, what="the charts advancing", page=page)
-            assert button(page, "Refresh 3-D view").is_disabled()
-            screenshot(page, "3d-01-off")
+        n0 = gl_frames(page)
+        field(page, "3-D view").check()
+        wait_until(lambda: page.evaluate(CANVAS)[2] > 300, what="a full-size view", page=page)
+        assert page.evaluate(HIDDEN) == "visible"
+        wait_until(lambda: gl_frames(page) > n0, what="a 3-D frame", page=page)
+        assert dash.show_3d
+        wait_until(lambda: not button(page, "Refresh 3-D view").is_disabled(), page=page)
+        t1 = drawn_t(page)
+        wait_until(lambda: drawn_t(page) != t1, what="the charts advancing", page=page)
+        screenshot(page, "3d-02-on")
 
-            n0 = gl_frames(page)
-            field(page, "3-D view").check()
-            wait_until(lambda: page.evaluate(CANVAS)[2] > 300, what="a full-size view", page=page)
-            assert page.evaluate(HIDDEN) == "visible"
-            wait_until(lambda: gl_frames(page) > n0, what="a 3-D frame", page=page)
-            assert dash.show_3d
-            wait_until(lambda: not button(page, "Refresh 3-D view").is_disabled(), page=page)
-            t1 = drawn_t(page)
-            wait_until(lambda: drawn_t(page) > t1 + 1.0, what="the charts advancing", page=page)
-            screenshot(page, "3d-02-on")
-
-            field(page, "3-D view").uncheck()
-            wait_until(lambda: page.evaluate(CANVAS) == [1, 1, 1, 1], what="hidden", page=page)
-            assert not dash.show_3d
-            assert button(page, "Refresh 3-D view").is_disabled()
-    finally:
-        dash.stop()
-        app.stop()
-        web.stop()
+        field(page, "3-D view").uncheck()
+        wait_until(lambda: page.evaluate(CANVAS) == [1, 1, 1, 1], what="hidden", page=page)
+        assert not dash.show_3d
+        assert button(page, "Refresh 3-D view").is_disabled()

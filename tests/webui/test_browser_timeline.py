@@ -15,6 +15,7 @@ banner stays quiet, "−1 s" steps back in the buffer, Go live returns to the ne
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 
 import pytest
 
@@ -217,13 +218,17 @@ class LiveLike:
         return self.inner.telemetry_window(seconds)
 
 
-def test_live_buffer_pause_step_and_go_live_in_the_browser(profile, tmp_path):
+@contextmanager
+def live_like_page(profile, tmp_path, speed: float, init_script: str | None = None):
+    """A looping replay behind a live-like feed, its dashboard (5 updates/s) and a chromium
+    page on it (``init_script`` added before it loads), loaded and settled: (dashboard, feed,
+    page)."""
     from jerboa_lab.webui.app import LabApp
     from jerboa_lab.webui.dashboard import Dashboard
     from jerboa_lab.webui.replay import ReplayFeed
     from jerboa_lab.webui.server import free_port, open_server
 
-    src = ReplayFeed(gappy_replay(profile), speed=0.5, loop=True)
+    src = ReplayFeed(gappy_replay(profile), speed=speed, loop=True)
     web = open_server(port=free_port())
     app = LabApp(web, profile, None)
     dash = Dashboard(app, LiveLike(src), profile, overlay=None, rate_hz=5.0, layouts_dir=tmp_path)
@@ -231,33 +236,38 @@ def test_live_buffer_pause_step_and_go_live_in_the_browser(profile, tmp_path):
     try:
         with browser_page(1400, 1000) as page:
             page.set_default_timeout(120_000)
+            if init_script is not None:
+                page.add_init_script(init_script)
             page.goto(f"http://127.0.0.1:{web.port}")
             page.locator("#jerboa-timeline").wait_for()
             settle(page)
-            wait_until(lambda: timeline_attr(page, "state") == "live", what="live", page=page)
-            assert button(page, "Go live").is_disabled()
-            wait_until(lambda: src.position_s > 3.0, 120.0, "3 s of live data")
-
-            button(page, "Pause").click()
-            wait_until(lambda: timeline_attr(page, "state") == "paused", what="paused", page=page)
-            held = drawn_t(page)
-            wait_until(lambda: src.position_s > held + 0.5, 60.0, "more data arriving")
-            assert drawn_t(page) == held  # the charts hold while the data keeps arriving
-            # the alarms read the newest rows, not the paused charts: no STALE alarm
-            assert page.locator("#jerboa-alarm").get_attribute("data-alarms") == "0"
-
-            page.get_by_role("button", name="−1 s", exact=True).click()  # back in the buffer
-            wait_until(
-                lambda: abs(drawn_t(page) - (held - 1.0)) < 0.11, what="one second back", page=page
-            )
-            screenshot(page, "timeline-05-live-paused")
-            button(page, "Go live").click()
-            wait_until(lambda: timeline_attr(page, "state") == "live", what="live again", page=page)
-            wait_until(
-                lambda: drawn_t(page) > src.position_s - 1.0, what="the live edge", page=page
-            )
-            assert button(page, "Go live").is_disabled()
+            yield dash, src, page
     finally:
         dash.stop()
         app.stop()
         web.stop()
+
+
+def test_live_buffer_pause_step_and_go_live_in_the_browser(profile, tmp_path):
+    with live_like_page(profile, tmp_path, speed=0.5) as (_dash, src, page):
+        wait_until(lambda: timeline_attr(page, "state") == "live", what="live", page=page)
+        assert button(page, "Go live").is_disabled()
+        wait_until(lambda: src.position_s > 3.0, 120.0, "3 s of live data")
+
+        button(page, "Pause").click()
+        wait_until(lambda: timeline_attr(page, "state") == "paused", what="paused", page=page)
+        held = drawn_t(page)
+        wait_until(lambda: src.position_s > held + 0.5, 60.0, "more data arriving")
+        assert drawn_t(page) == held  # the charts hold while the data keeps arriving
+        # the alarms read the newest rows, not the paused charts: no STALE alarm
+        assert page.locator("#jerboa-alarm").get_attribute("data-alarms") == "0"
+
+        page.get_by_role("button", name="−1 s", exact=True).click()  # back in the buffer
+        wait_until(
+            lambda: abs(drawn_t(page) - (held - 1.0)) < 0.11, what="one second back", page=page
+        )
+        screenshot(page, "timeline-05-live-paused")
+        button(page, "Go live").click()
+        wait_until(lambda: timeline_attr(page, "state") == "live", what="live again", page=page)
+        wait_until(lambda: drawn_t(page) > src.position_s - 1.0, what="the live edge", page=page)
+        assert button(page, "Go live").is_disabled()
