@@ -539,10 +539,9 @@ def verdict_cells(rm: ReturnMap) -> tuple[str, tuple[float, float] | None, str, 
     ci = (float(lo), float(hi)) if np.isfinite(lo) else None
     eig = "-" if rm.verdict == "not enough strides" else format_eigenvalues(rm.eigenvalues)
     agree, why = _agree_text(rm)
-    return (
-        eig, ci, format_eigenvalues(rm.predicted_eigenvalues), format_eigenvalues(rm.full_model_eigenvalues), agree,
-        why,
-    )  # fmt: skip
+    template = format_eigenvalues(rm.predicted_eigenvalues)
+    full = format_eigenvalues(rm.full_model_eigenvalues)
+    return eig, ci, template, full, agree, why
 
 
 def format_verdicts(maps: Mapping[str, Mapping[str, ReturnMap]]) -> str:

@@ -118,7 +118,7 @@ def status_banner(st: timeline.TimelineState | None, age_s: float | None) -> str
     replay** / **replay · press Play**, per the timeline ``st``. A session with nothing to
     show (``dashboard --compare`` alone: an empty replay) says so instead of STALE.
     """
-    if age_s is None and st is not None and not st.live and st.t_end <= st.t_start:
+    if age_s is None and st is not None and st.empty:
         return (
             "**no live data in this session**: it compares recordings (the Compare tab). "
             "Start the dashboard with `--can` or `--replay` to watch a robot here."

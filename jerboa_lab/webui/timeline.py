@@ -55,6 +55,11 @@ class TimelineState:
     loop: bool
     live: bool
 
+    @property
+    def empty(self) -> bool:
+        """A replay with no rows to play (``dashboard --compare`` alone runs on one)."""
+        return not self.live and self.t_end <= self.t_start
+
 
 def check_speed(speed: float) -> float:
     speed = float(speed)
@@ -366,7 +371,7 @@ def status_html(st: TimelineState, drawn_t: float | None, note: str = "") -> str
             "reviewing": f"Reviewing the buffer {_fmt_speed(st.speed)}",
             "paused": "Charts paused (data keeps arriving; the alarms watch it)",
         }[state]
-    elif drawn_t is None and st.t_end <= st.t_start:
+    elif drawn_t is None and st.empty:
         state, head = "empty", "No recording to replay"  # e.g. a compare-only session
     else:
         if not st.started:
