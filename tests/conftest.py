@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -17,7 +18,9 @@ def _group(item: pytest.Item) -> str | None:
     examples (three commands at a time, from one module fixture) on one worker: beside their
     own kind they would be four to six busy processes on two cores. Each has the other group or
     the rest of the suite beside it, which keeps the second core busy, as a lab machine's
-    would be (the browser tests are meant to pass with both cores busy)."""
+    would be (the browser tests are meant to pass with both cores busy). The one test that
+    drives the real-time demo and asserts on its robot (marker ``exclusive``) never runs
+    beside the --help examples, whose live demos would make it six or more."""
     if item.get_closest_marker("browser") is not None:
         return "browser"
     if item.path.name == "test_help_examples.py":
@@ -30,6 +33,22 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         group = _group(it)
         if group is not None:
             it.add_marker(pytest.mark.xdist_group(group))
+    # An ``exclusive`` test waits for the --help examples to end (tests/machine_lock.py); run
+    # last in its group, it finds them long done and waits for nothing.
+    items.sort(key=lambda it: it.get_closest_marker("exclusive") is not None)
+
+
+@pytest.fixture(autouse=True)
+def _exclusive_machine(request: pytest.FixtureRequest) -> Iterator[None]:
+    if request.node.get_closest_marker("exclusive") is None:
+        yield
+        return
+    from tests.machine_lock import machine_lock
+
+    with machine_lock(exclusive=True) as waited:
+        if waited > 1.0:
+            print(f"waited {waited:.0f} s for the --help examples to end")
+        yield
 
 
 @pytest.fixture(scope="session")

@@ -42,8 +42,9 @@ def test_unknown_file_is_one_line_error(tmp_path):
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-def test_sigterm_closes_a_recording_cleanly(tmp_path):
-    """SIGTERM takes Ctrl-C's path: the recorder finishes its file (no truncation)."""
+def test_sigusr1_prints_stacks_and_sigterm_closes_a_recording_cleanly(tmp_path):
+    """SIGUSR1 prints every thread's stack and the session goes on; SIGTERM takes Ctrl-C's
+    path: the recorder finishes its file (no truncation)."""
     import signal
     import time
 
@@ -69,9 +70,14 @@ def test_sigterm_closes_a_recording_cleanly(tmp_path):
     while not out.exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(1.0)
+    p.send_signal(signal.SIGUSR1)
+    time.sleep(1.0)
+    assert p.poll() is None  # still recording
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
     assert "Traceback" not in err
+    assert err.count("(most recent call first)") >= 2  # the main thread and the recorder's
+    assert 'File "' in err
     rec = read_recording(out)
     assert not rec.truncated and not rec.problems
 

@@ -37,6 +37,7 @@ from pathlib import Path
 import pytest
 
 from jerboa_lab.cli import COMMANDS, main
+from tests.machine_lock import machine_lock
 
 pytestmark = pytest.mark.slow
 
@@ -112,6 +113,13 @@ def _cli(args: list[str], cwd: Path, timeout: float = 240) -> subprocess.Complet
 
 def _ok(r: subprocess.CompletedProcess) -> None:
     assert r.returncode == 0, f"exit {r.returncode}\n{r.stderr[-3000:]}"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _shared_machine() -> Iterator[None]:
+    """The examples keep the machine busy: a test marked ``exclusive`` waits until they end."""
+    with machine_lock(exclusive=False):
+        yield
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ tick, and drawing its provisional newest rows too, so the page shows frames a fe
 the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
 a second, the stride table once a stride has ended (checked every ``stride_period_s``) and the
 template figure every ``analysis_period_s``. Each tick's messages go out as
-one batch (``server.atomic()``), so the browser draws them in one frame.
+one batch (:func:`~jerboa_lab.webui.server.one_batch`), so the browser draws them in one frame.
 The alarm banner (:func:`jerboa_lab.webui.views.alarms`: FAULT, e-stop, heartbeat lost, stale
 data, motor temperature, implausible pose, recorder failure) is pinned over every tab and updated
 with the page; the stride table is the session's (:class:`~jerboa_lab.webui.template_panel.
@@ -40,7 +40,9 @@ from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import Profile
 from jerboa_lab.webui import events as event_log
 from jerboa_lab.webui import plotbuilder, sagittal, template_panel, timeline, views
+from jerboa_lab.webui import render as figures
 from jerboa_lab.webui.app import LabApp
+from jerboa_lab.webui.server import one_batch
 
 log = logging.getLogger(__name__)
 
@@ -493,6 +495,8 @@ class Dashboard:
                     self._update_analysis()
                 else:
                     self._update_strides()
+            except figures.RenderTimeout as e:
+                log.warning("template figure skipped: %s", e)  # named, no traceback
             except Exception:
                 log.exception("analysis panel update failed")
 
@@ -557,7 +561,7 @@ class Dashboard:
         # Only new rows (or a change of staleness) are worth a message: an unchanged chart or
         # robot costs the browser a redraw all the same (a paused timeline sends nothing).
         redraw = key is not None and (key != self._drawn_key or stale != self._stale)
-        with srv.atomic():  # one batch of messages per tick, drawn in one browser frame
+        with one_batch(srv):  # one batch of messages per tick, drawn in one browser frame
             if redraw:
                 # The 3-D view is the costly part of a browser frame (each scene message starts
                 # 250 ms of WebGL renders, and with software compositing a read-back of the whole
@@ -774,9 +778,7 @@ class Dashboard:
         except Exception as e:  # the stride table says why; the figure keeps its last state
             log.debug("template figure skipped: %s", e)
             return
-        from jerboa_lab.webui.render import render
-
-        self.template_img.image = render(template_panel.figure, result)
+        self.template_img.image = figures.render(template_panel.figure, result)
         if self.overlay is not None:
             err = self.overlay.errors(result.table)
             if err is not None and len(err["stride"]):

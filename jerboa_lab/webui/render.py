@@ -15,6 +15,7 @@ import signal
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
@@ -47,12 +48,22 @@ def _background() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+class RenderTimeout(TimeoutError):
+    """The figure worker returned no image in time (a starved machine): the figure is skipped."""
+
+
 def render(fn: Callable[..., np.ndarray], *args: Any, in_process: bool = False) -> np.ndarray:
-    """``fn(*args)`` in the worker process (``in_process=True`` for tests)."""
+    """``fn(*args)`` in the worker process (``in_process=True`` for tests); raises
+    :class:`RenderTimeout` when no image comes within ``TIMEOUT_S``."""
     if in_process:
         return fn(*args)
     try:
         return _executor().submit(fn, *args).result(timeout=TIMEOUT_S)
+    except FutureTimeout:
+        raise RenderTimeout(
+            f"{getattr(fn, '__name__', 'figure')}: no image from the figure worker in "
+            f"{TIMEOUT_S:g} s (the machine is busy); it is drawn again next period"
+        ) from None
     except BrokenProcessPool:
         shutdown()  # the worker died (killed, out of memory): a fresh one next time
         raise

@@ -170,3 +170,46 @@ def open_server(
         srv.stop()
         raise
     return WebServer(srv, guard, token or new_token(), host, port, extra={"requests": stats})
+
+
+class _Capture:
+    """Stands in for a message buffer's ``push`` while a batch is built (see :func:`one_batch`)."""
+
+    def __init__(self, buffer: Any) -> None:
+        self.buffer = buffer
+        self.pending: list[Any] = []
+        self.lock = threading.Lock()
+        self.open = True
+
+    def push(self, message: Any) -> None:
+        with self.lock:
+            if self.open:
+                self.pending.append(message)
+                return
+        type(self.buffer).push(self.buffer, message)  # a push racing the end: straight through
+
+
+@contextlib.contextmanager
+def one_batch(server: Any) -> Iterator[None]:
+    """The messages queued in this block reach every page as one batch, held back only while
+    they are handed over.
+
+    ``server.atomic()`` alone holds back *all* sending to every page for as long as the block
+    runs: viser's sender polls, and sends only while no atomic block is open. A page update
+    spends most of its time computing what to send, so on a loaded machine the sender was held
+    for 20-45 % of the time (measured) and a page that connected then waited for its first
+    state. Here the messages are collected while the block runs and pushed at its end inside a
+    short atomic block. A message another thread queues meanwhile joins the batch, in order."""
+    ws = server._websock_server
+    buffer = ws.get_message_buffer()
+    cap = _Capture(buffer)
+    buffer.push = cap.push  # the instance attribute shadows the method while the batch is built
+    try:
+        yield
+    finally:
+        with server.atomic(), cap.lock:
+            cap.open = False
+            for message in cap.pending:
+                type(buffer).push(buffer, message)
+        with contextlib.suppress(AttributeError):
+            del buffer.push

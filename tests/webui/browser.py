@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -77,8 +78,12 @@ def jerboa_lab(args: Sequence[str], port: int, tmp: Path):
         run.wait_ready()
         yield run
     except BaseException:
-        # what the app said goes into the failure report (pytest shows a test's stdout)
-        tail = run.output().splitlines()[-60:]
+        # what the app said goes into the failure report (pytest shows a test's stdout), with
+        # every thread's stack (the CLI prints them on SIGUSR1: what a stuck app was doing)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
+        tail = run.output().splitlines()[-150:]
         print(f"--- jerboa-lab {' '.join(args)} said (last {len(tail)} lines):", *tail, sep="\n")
         raise
     finally:
@@ -185,3 +190,53 @@ def wait_text(page, pattern: str, timeout_s: float = 120.0) -> str:
         shot = screenshot(page, "failed-" + re.sub(r"\W+", "_", pattern)[:40])
         raise AssertionError(f"page never showed /{pattern}/ (screenshot {shot}): {e}") from None
     return str(handle.json_value())
+
+
+class PageStart:
+    """What a page did after ``goto``: its websocket and console, for a failure report."""
+
+    def __init__(self, page) -> None:
+        self.t0 = time.monotonic()
+        self.ws_opened: float | None = None
+        self.frames = 0
+        self.last_frame: float | None = None
+        self.console: list[str] = []
+        page.on("websocket", self._on_ws)
+        page.on(
+            "console", lambda m: self.console.append(f"{self._t():.1f} s {m.type}: {m.text[:160]}")
+        )
+
+    def _t(self) -> float:
+        return time.monotonic() - self.t0
+
+    def _on_ws(self, ws) -> None:
+        self.ws_opened = self._t()
+        ws.on("framereceived", self._on_frame)
+
+    def _on_frame(self, _payload) -> None:
+        self.frames += 1
+        self.last_frame = self._t()
+
+    def report(self) -> str:
+        ws = "never opened" if self.ws_opened is None else f"opened at {self.ws_opened:.1f} s"
+        last = "" if self.last_frame is None else f", the last at {self.last_frame:.1f} s"
+        lines = [f"after {self._t():.0f} s: websocket {ws}, {self.frames} frames received{last}"]
+        return "\n".join(lines + ["console (last 15):", *self.console[-15:]])
+
+
+def open_page(page, url: str, ready: str = "E-STOP", timeout_s: float = 180.0) -> PageStart:
+    """Load the app and wait for the button ``ready`` to show; a page that does not show it
+    fails with what it did meanwhile (websocket, frames, console).
+
+    The generous timeout is for a page starting on a loaded 2-core machine without a GPU,
+    which can take tens of seconds; one that starts returns at once."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    start = PageStart(page)
+    page.goto(url)
+    try:
+        button(page, ready).wait_for(timeout=timeout_s * 1000)
+    except PlaywrightTimeout:
+        shot = screenshot(page, f"failed-start-{ready}")
+        raise AssertionError(f"the page never showed {ready} ({shot}); {start.report()}") from None
+    return start

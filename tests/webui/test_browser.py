@@ -24,6 +24,7 @@ from .browser import (
     have_browser,
     jerboa_lab,
     mouse_click,
+    open_page,
     screenshot,
     text_of,
 )
@@ -87,8 +88,8 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
         browser_page() as page,
     ):
         token = run.token()
-        page.goto(run.url)
-        button(page, "E-STOP").wait_for(timeout=60_000)
+        started = open_page(page, run.url)
+        print(f"E-STOP shown {time.monotonic() - started.t0:.1f} s after goto")
         text_of(page, "does not replace the robot's hardware kill switch")
         assert page.locator("canvas").count() >= 5  # the 3-D scene and the uPlot charts
         check_not_faulted(page)
@@ -96,8 +97,8 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
             screenshot(page, "demo-faulted")  # it faulted while the page loaded
             raise RobotFaulted
         # The plots advance with the robot's frames. A page starting on a loaded 2-core machine
-        # without a GPU can hold its main thread for 10 s at a time (the 3-D view's software
-        # renders read back at each frame: docs/webui.md, Performance), hence the long wait.
+        # without a GPU can hold its main thread for seconds at a time (docs/webui.md,
+        # Performance), hence the long wait; a page that keeps up passes at once.
         t1 = newest_frame(page)
         t2 = t1
         end = time.monotonic() + 120
@@ -109,8 +110,8 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
             said = [ln for ln in page.inner_text("body").splitlines() if ln.strip()][:40]
             alive = "running" if run.proc.poll() is None else f"exited {run.proc.returncode}"
             raise AssertionError(
-                f"no frame newer than {t1} in 120 s (demo {alive}; {shot}); the page:\n"
-                + "\n".join(said)
+                f"no frame newer than {t1} in 120 s (demo {alive}; {shot}); {started.report()}"
+                "\nthe page:\n" + "\n".join(said)
             )
         screenshot(page, "demo-01-loaded")
 
@@ -149,8 +150,7 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
 
         # E-stop: no token needed (a fresh tab), and the page shows the robot's mode.
         page2 = page.context.browser.new_page(viewport={"width": 1600, "height": 1000})
-        page2.goto(run.url)
-        button(page2, "E-STOP").wait_for(timeout=60_000)
+        open_page(page2, run.url)
         marks["estop"] = time.time()
         mouse_click(page2, button(page2, "E-STOP"))
         text_of(page2, "E-STOPPED")
@@ -160,6 +160,7 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
     return rec_path, marks
 
 
+@pytest.mark.exclusive
 def test_demo_in_browser(tmp_path):
     from jerboa_lab.analysis.strides import analyze
     from jerboa_lab.model.convert import frames_to_telemetry

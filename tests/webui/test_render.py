@@ -42,3 +42,23 @@ def test_the_figure_worker_survives_ctrl_c():
         assert set(render._pool._processes) == {pid}  # type: ignore[union-attr]
     finally:
         render.shutdown()
+
+
+def slow_figure(seconds: float) -> np.ndarray:
+    import time
+
+    time.sleep(seconds)
+    return np.zeros(1)
+
+
+def test_a_figure_that_comes_late_is_a_named_timeout(monkeypatch):
+    import pytest
+
+    render.render(np.zeros, 1)  # the worker started (its start is not the figure's time)
+    monkeypatch.setattr(render, "TIMEOUT_S", 0.5)
+    try:
+        with pytest.raises(render.RenderTimeout, match="slow_figure: no image .* in 0.5 s"):
+            render.render(slow_figure, 3.0)
+        assert isinstance(render.RenderTimeout("x"), TimeoutError)
+    finally:
+        render.shutdown()
