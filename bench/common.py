@@ -93,12 +93,15 @@ def sim_recording(body: str, seconds: float, tag: str) -> Path:
     return p
 
 
-def start_demo(args: list[str], tmp: Path, timeout_s: float = 60.0) -> subprocess.Popen:
+def start_demo(
+    args: list[str], tmp: Path, timeout_s: float = 60.0, entry: list[str] | None = None
+) -> subprocess.Popen:
     """``python -m jerboa_lab demo ARGS`` logging to ``tmp/demo.log``, once its dashboard is up
-    (RuntimeError with the log if it exits or does not start within ``timeout_s``)."""
+    (RuntimeError with the log if it exits or does not start within ``timeout_s``); ``entry``
+    replaces ``-m jerboa_lab`` (an instrumented entry point)."""
     log_path = tmp / "demo.log"
     with open(log_path, "w") as log:
-        cmd = [sys.executable, "-m", "jerboa_lab", "demo", *args]
+        cmd = [sys.executable, *(entry or ["-m", "jerboa_lab"]), "demo", *args]
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
     end = time.monotonic() + timeout_s
     while "Jerboa Lab dashboard:" not in log_path.read_text():

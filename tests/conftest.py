@@ -34,8 +34,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if group is not None:
             it.add_marker(pytest.mark.xdist_group(group))
     # An ``exclusive`` test waits for the --help examples to end (tests/machine_lock.py); run
-    # last in its group, it finds them long done and waits for nothing.
-    items.sort(key=lambda it: it.get_closest_marker("exclusive") is not None)
+    # last in its group, it finds them long done and waits for nothing. Only the group's own
+    # places are reordered: xdist hands a group out where its items stand in the list.
+    places = [i for i, it in enumerate(items) if _group(it) == "browser"]
+    ordered = sorted(
+        (items[i] for i in places), key=lambda it: it.get_closest_marker("exclusive") is not None
+    )
+    for i, it in zip(places, ordered, strict=True):
+        items[i] = it
 
 
 @pytest.fixture(autouse=True)

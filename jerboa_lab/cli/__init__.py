@@ -129,8 +129,12 @@ def _stacks_on_sigusr1() -> None:
     import faulthandler
     import signal
 
-    if hasattr(signal, "SIGUSR1"):
+    if not hasattr(signal, "SIGUSR1"):
+        return
+    try:
         faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+    except (OSError, ValueError, AttributeError):  # stderr is not a file (main() called in-process)
+        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:
