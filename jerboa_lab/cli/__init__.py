@@ -126,15 +126,15 @@ def _terminate_like_ctrl_c() -> None:
 def _stacks_on_sigusr1() -> None:
     """``kill -USR1 PID`` prints every thread's stack to stderr and the command goes on: what a
     dashboard that seems stuck is doing, without stopping the session."""
+    import contextlib
     import faulthandler
     import signal
 
     if not hasattr(signal, "SIGUSR1"):
         return
-    try:
+    # stderr that is not a file (main() called in-process under a capture) has no stacks
+    with contextlib.suppress(OSError, ValueError, AttributeError):
         faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
-    except (OSError, ValueError, AttributeError):  # stderr is not a file (main() called in-process)
-        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:
