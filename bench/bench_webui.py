@@ -184,8 +184,12 @@ def _arrivals(marks: list, arrivals: dict[str, float]) -> dict[str, float]:
     return {"main_p50": percentile(ages, 50), "main_p95": percentile(ages, 95)}
 
 
-def run(repeats: int = 5, seconds: float = 8.0, view_3d: bool = False) -> list[Result]:
-    """Measure ``repeats`` consecutive windows of ``seconds`` on one demo + browser."""
+def run(
+    repeats: int = 5, seconds: float = 8.0, view_3d: bool = False, plain_atomic: bool = False
+) -> list[Result]:
+    """Measure ``repeats`` consecutive windows of ``seconds`` on one demo + browser
+    (``plain_atomic``: each whole page update inside viser's ``atomic()``, the form before
+    ``one_batch``, through bench/sender_hold.py's instrumented entry point)."""
     from playwright.sync_api import sync_playwright
 
     port = free_port()
@@ -193,7 +197,11 @@ def run(repeats: int = 5, seconds: float = 8.0, view_3d: bool = False) -> list[R
     wins: list[dict[str, float]] = []
     args = ["--port", str(port), "--record", str(tmp / "bench.mcap")]
     args += ["--duration", str(repeats * seconds + 90)] + (["--3d-view"] if view_3d else [])
-    proc = start_demo(args, tmp)
+    entry = None
+    if plain_atomic:
+        os.environ["JERBOA_BENCH_PLAIN_ATOMIC"] = "1"
+        entry = [str(Path(__file__).resolve().parent / "sender_hold.py"), "--child"]
+    proc = start_demo(args, tmp, entry=entry)
     try:
         with sync_playwright() as pw:
             b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
@@ -296,10 +304,15 @@ def main() -> None:
     ap.add_argument(
         "--3d-view", dest="view_3d", action="store_true", help="the demo with its 3-D view shown"
     )
+    ap.add_argument(
+        "--plain-atomic",
+        action="store_true",
+        help="each whole page update inside atomic() (the reference for webui/server.one_batch)",
+    )
     a = ap.parse_args()
     global VIEW
     VIEW = tuple(int(v) for v in a.viewport.split("x"))  # type: ignore[assignment]
-    results = run(repeats=a.repeats, seconds=a.seconds, view_3d=a.view_3d)
+    results = run(a.repeats, a.seconds, view_3d=a.view_3d, plain_atomic=a.plain_atomic)
     for r in results:
         print(f"{r.name}: {r.ours:.3g} {r.unit} (target {r.target}) {r.spread} {r.note}")
     if a.json:
