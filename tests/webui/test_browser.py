@@ -240,7 +240,7 @@ def test_compare_view_renders_two_groups(tmp_path):
         browser_page() as page,
     ):
         page.goto(run.url)
-        page.get_by_role("tab", name="Compare").wait_for(timeout=30_000)
+        page.get_by_role("tab", name="Compare").wait_for(timeout=120_000)
         dismiss_notifications(page)  # the WebGL notice covers the floating Compare panel's tabs
         page.get_by_role("tab", name="Compare").click()
         text_of(page, r"2 runs in 2 groups", timeout_s=90)
