@@ -196,9 +196,9 @@ def one_batch(server: Any) -> Iterator[None]:
 
     ``server.atomic()`` alone holds back *all* sending to every page for as long as the block
     runs: viser's sender polls, and sends only while no atomic block is open. A page update
-    spends most of its time computing what to send, so on a loaded machine the sender was held
-    for 20-45 % of the time (measured) and a page that connected then waited for its first
-    state. Here the messages are collected while the block runs and pushed at its end inside a
+    spends most of its time computing what to send, so the sender was held about a third of the
+    time (34 %, ``bench/sender_hold.py``; 3.5 % with this) and a page that had just connected
+    waited for its first state. Here the messages are collected while the block runs and pushed at its end inside a
     short atomic block. A message another thread queues meanwhile joins the batch, in order."""
     ws = server._websock_server
     buffer = ws.get_message_buffer()
