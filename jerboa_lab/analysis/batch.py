@@ -204,9 +204,6 @@ def analyze_telemetry(
     return r
 
 
-
-
-
 def no_strides_reason(tel: Any, n_touchdowns: int) -> str:
     """Why a table that loaded gives no stride, for the "0 strides" warning.
 

@@ -65,6 +65,7 @@ def degenerate_reason(name: str, group: str) -> str | None:
         return "phi1 locked"
     return None
 
+
 TEMPLATE_MAPS: dict[str, tuple[str, ...]] = {
     "kappa": ("kappa",),
     "w": ("w_tan", "w_rad"),

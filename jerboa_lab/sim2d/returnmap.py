@@ -205,9 +205,7 @@ def _with_attitude_rates(run: Any) -> Any:
     return tab
 
 
-def kick_pairs(
-    kr: KickRun, cols: Sequence[str], settle_s: float, table: Any = None
-) -> list[tuple]:
+def kick_pairs(kr: KickRun, cols: Sequence[str], settle_s: float, table: Any = None) -> list[tuple]:
     """Per kick (and the settled strides before the first), the pairs of consecutive valid
     strides neither of which holds a kick: blocks (h, x_n, x_n+1) for the bootstrap.
 

@@ -15,7 +15,6 @@ class TemplateError(JerboaError, ValueError):
     """Template parameters for which the requested quantity does not exist (e.g. no limit cycle)."""
 
 
-
 def profile_and_gains(
     profile: Profile | str | None, gains: Mapping[str, float] | None
 ) -> tuple[Profile, dict[str, float]]:

@@ -13,8 +13,9 @@ import numpy as np
 from jerboa_lab.templates.linalg import ArrayLike
 
 
-def pump_accel(chi_m: ArrayLike, chidot_mps: ArrayLike, omega_radps: float, k_t_mps2: float,
-               eps_m: float) -> ArrayLike:
+def pump_accel(
+    chi_m: ArrayLike, chidot_mps: ArrayLike, omega_radps: float, k_t_mps2: float, eps_m: float
+) -> ArrayLike:
     """Vertical: the tail energy pump g_v = k_t x2 / (|x| + eps), x = (chi, chidot/omega) (m/s^2)."""
     if type(chi_m) is float and type(chidot_mps) is float:  # the 500 Hz firmware: no numpy
         x2s = chidot_mps / omega_radps
@@ -29,8 +30,9 @@ def neutral_td_angle(xdot_mps: ArrayLike, t_s_s: float, rho_l_m: float) -> Array
     return np.asarray(xdot_mps, float) * t_s_s / (2.0 * rho_l_m)
 
 
-def raibert_td_angle(xdot_mps: ArrayLike, t_s_s: float, rho_l_m: float, k_p_radspm: float,
-                     xdot_star_mps: float) -> ArrayLike:
+def raibert_td_angle(
+    xdot_mps: ArrayLike, t_s_s: float, rho_l_m: float, k_p_radspm: float, xdot_star_mps: float
+) -> ArrayLike:
     """Fore-aft: Raibert stepping beta(xdot) = beta*(xdot) + k_p (xdot - xdot*) (rad, toe ahead +)."""
     if type(xdot_mps) is float:  # the 500 Hz firmware: no numpy
         return xdot_mps * t_s_s / (2.0 * rho_l_m) + k_p_radspm * (xdot_mps - xdot_star_mps)

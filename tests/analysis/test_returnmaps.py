@@ -249,6 +249,7 @@ def test_return_map_figure_draws_each_predictions_slope() -> None:
                                 n_boot=100, full_model=full)  # fmt: skip
     fig = return_map_figure(maps)
     ax_k, ax_s = fig.axes[0], fig.axes[1]
+
     def slopes(ax, style):  # the identity line is the grey dashed one
         out = []
         for ln in ax.lines:

@@ -20,7 +20,14 @@ WRITERS = {
     "calibrate": ["--from", "{inp}", "-o", "{out}.toml"],
     "record": ["--can", "virtual:overwrite-rule", "-o", "{out}.mcap"],
     "demo": ["--record", "{out}.mcap", "--duration", "1"],
-    "dashboard": ["--can", "virtual:overwrite-rule-dash", "--record", "{out}.mcap", "--duration", "1"],
+    "dashboard": [
+        "--can",
+        "virtual:overwrite-rule-dash",
+        "--record",
+        "{out}.mcap",
+        "--duration",
+        "1",
+    ],
 }
 LIVE = ("record", "demo", "dashboard")  # live commands: no progress bar to switch off
 

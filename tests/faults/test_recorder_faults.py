@@ -34,6 +34,7 @@ DISK_KIB = 256
 """The full disk's size: room for the recording's header and attachments (about 26 KB) and a few
 frame chunks, filled by the demo within a few seconds."""
 
+
 def counted(n: int, start: int = 0, t0: float = T0, dt: float = 1e-4) -> FrameBatch:
     """Frames whose first 4 data bytes count up, the rest random (so they barely compress)."""
     rng = np.random.default_rng(start)

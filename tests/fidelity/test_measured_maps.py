@@ -55,9 +55,7 @@ def test_measured_strides_line_up_with_the_truth(experiments) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("name", "cols"), [("w", ("w_tan", "w_rad")), ("shape", ("a2_td",))])
-def test_full_model_within_005_of_the_map_measured_from_bus_frames(
-    experiments, name, cols
-) -> None:
+def test_full_model_within_005_of_the_map_measured_from_bus_frames(experiments, name, cols) -> None:
     model, robot, measured = experiments
     full = fit_kicked_map(name, cols, BODY, model)
     meas = fit_kicked_map(name, cols, BODY, robot, tables=measured)

@@ -31,6 +31,7 @@ def _send_when_listening(ch: str, msgs: list) -> None:
         bus.send(m)
     bus.shutdown()
 
+
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     code = main([str(a) for a in argv])
     out, err = capsys.readouterr()

@@ -228,7 +228,9 @@ uint8[8] data
 """
 """``can_msgs/msg/Frame`` as ros_canopen / ros2_socketcan define it (classical CAN)."""
 
-ROS2_FRAME_MSGDEF = FRAME_MSG + """\
+ROS2_FRAME_MSGDEF = (
+    FRAME_MSG
+    + """\
 ================================================================================
 MSG: std_msgs/Header
 builtin_interfaces/Time stamp
@@ -238,6 +240,7 @@ MSG: builtin_interfaces/Time
 int32 sec
 uint32 nanosec
 """
+)
 
 
 def encode_ros2_frame(
