@@ -68,7 +68,8 @@ examples:
 
 CAN interfaces are written INTERFACE:CHANNEL, e.g. socketcan:can0, pcan:PCAN_USBBUS1,
 virtual:jerboa, socketcand:127.0.0.1:29536 (see docs/can-interfaces.md).
-Run 'jerboa-lab COMMAND --help' for a command's options.
+Run 'jerboa-lab COMMAND --help' for a command's options. A command that seems stuck prints
+every thread's stack and goes on when sent SIGUSR1 (kill -USR1 PID).
 """
 
 
