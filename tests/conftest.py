@@ -51,7 +51,8 @@ def _exclusive_machine(request: pytest.FixtureRequest) -> Iterator[None]:
         return
     from tests.machine_lock import machine_lock
 
-    with machine_lock(exclusive=True) as waited:
+    factory = request.getfixturevalue("tmp_path_factory")
+    with machine_lock(factory, exclusive=True) as waited:
         if waited > 1.0:
             print(f"waited {waited:.0f} s for the --help examples to end")
         yield

@@ -5,7 +5,9 @@ simulated robot each), so while they run the two cores carry five or six busy pr
 test that drives the real-time demo in chromium and asserts on what its robot did needs the
 machine no busier than a lab's (its second core busy, not four more processes on top). Such a
 test takes the lock exclusively (marker ``exclusive``); the --help examples hold it shared for
-their module. The lock is a file named by the run's xdist id, so separate runs never meet.
+their module. The lock is a file in the run's own temporary folder (pytest's ``pytest-N``, which
+the workers' folders sit in and pytest prunes), so separate runs never meet and none leaves it
+behind.
 """
 
 from __future__ import annotations
@@ -13,25 +15,29 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
-import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 WAIT_S = 420.0  # the --help examples take ~100 s; past this, go on and say so
 
 
-def lock_path() -> Path:
-    run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
-    return Path(tempfile.gettempdir()) / f"jerboa-lab-tests-{run}.lock"
+def lock_path(tmp_path_factory: Any) -> Path:
+    """The run's lock file: in ``pytest-N`` (an xdist worker's base folder is ``popen-gwK`` in it)."""
+    base = Path(tmp_path_factory.getbasetemp())
+    run = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    return run / "machine.lock"
 
 
 @contextlib.contextmanager
-def machine_lock(*, exclusive: bool, wait_s: float = WAIT_S) -> Iterator[float]:
+def machine_lock(
+    tmp_path_factory: Any, *, exclusive: bool, wait_s: float = WAIT_S
+) -> Iterator[float]:
     """Hold the run's lock (shared or exclusive); yields the seconds waited for it."""
     mode = fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH
     t0 = time.monotonic()
-    with open(lock_path(), "a+") as f:
+    with open(lock_path(tmp_path_factory), "a+") as f:
         held = False
         while time.monotonic() - t0 < wait_s:
             try:

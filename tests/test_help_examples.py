@@ -116,9 +116,9 @@ def _ok(r: subprocess.CompletedProcess) -> None:
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _shared_machine() -> Iterator[None]:
+def _shared_machine(tmp_path_factory) -> Iterator[None]:
     """The examples keep the machine busy: a test marked ``exclusive`` waits until they end."""
-    with machine_lock(exclusive=False):
+    with machine_lock(tmp_path_factory, exclusive=False):
         yield
 
 

@@ -198,8 +198,9 @@ def one_batch(server: Any) -> Iterator[None]:
     runs: viser's sender polls, and sends only while no atomic block is open. A page update
     spends most of its time computing what to send, so the sender was held about a third of the
     time (34 %, ``bench/sender_hold.py``; 3.5 % with this) and a page that had just connected
-    waited for its first state. Here the messages are collected while the block runs and pushed at its end inside a
-    short atomic block. A message another thread queues meanwhile joins the batch, in order."""
+    waited for its first state. Here the messages are collected while the block runs and pushed
+    at its end inside a short atomic block. A message another thread queues meanwhile joins the
+    batch, in order. One thread at a time builds a batch (the dashboard's update loop)."""
     ws = server._websock_server
     buffer = ws.get_message_buffer()
     cap = _Capture(buffer)

@@ -144,9 +144,7 @@ def text_of(page, pattern: str, timeout_s: float = 60.0) -> str:
 
 def field(page, label: str):
     """The input next to a viser label."""
-    import re as _re
-
-    row = page.locator("label", has_text=_re.compile(rf"^{_re.escape(label)}$")).first
+    row = page.locator("label", has_text=re.compile(rf"^{re.escape(label)}$")).first
     return row.locator("xpath=../../..").locator("input, textarea").first
 
 

@@ -20,7 +20,9 @@ from jerboa_lab.webui.server import free_port
 
 from .browser import (
     browser_page,
+    button,
     dismiss_notifications,
+    field,
     have_browser,
     jerboa_lab,
     mouse_click,
@@ -34,16 +36,6 @@ pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(not have_browser(), reason="needs playwright and /usr/bin/chromium"),
 ]
-
-
-def field(page, label: str):
-    """The input next to a viser label."""
-    row = page.locator("label", has_text=re.compile(rf"^{re.escape(label)}$")).first
-    return row.locator("xpath=../../..").locator("input, textarea").first
-
-
-def button(page, name: str):
-    return page.get_by_role("button", name=name, exact=True)
 
 
 def newest_frame(page) -> float:
@@ -92,7 +84,6 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
         print(f"E-STOP shown {time.monotonic() - started.t0:.1f} s after goto")
         text_of(page, "does not replace the robot's hardware kill switch")
         assert page.locator("canvas").count() >= 5  # the 3-D scene and the uPlot charts
-        check_not_faulted(page)
         if "FAULT" in text_of(page, r"Robot: \**(stance|flight|FAULT)"):
             screenshot(page, "demo-faulted")  # it faulted while the page loaded
             raise RobotFaulted

@@ -57,8 +57,8 @@ def test_a_figure_that_comes_late_is_a_named_timeout(monkeypatch):
     render.render(np.zeros, 1)  # the worker started (its start is not the figure's time)
     monkeypatch.setattr(render, "TIMEOUT_S", 0.5)
     try:
-        with pytest.raises(render.RenderTimeout, match="slow_figure: no image .* in 0.5 s"):
+        with pytest.raises(TimeoutError, match="slow_figure: no image .* in 0.5 s") as ei:
             render.render(slow_figure, 3.0)
-        assert isinstance(render.RenderTimeout("x"), TimeoutError)
+        assert type(ei.value) is render.RenderTimeout  # named, and a TimeoutError for callers
     finally:
         render.shutdown()
