@@ -18,9 +18,10 @@ def _group(item: pytest.Item) -> str | None:
     examples (three commands at a time, from one module fixture) on one worker: beside their
     own kind they would be four to six busy processes on two cores. Each has the other group or
     the rest of the suite beside it, which keeps the second core busy, as a lab machine's
-    would be (the browser tests are meant to pass with both cores busy). The one test that
-    drives the real-time demo and asserts on its robot (marker ``exclusive``) never runs
-    beside the --help examples, whose live demos would make it six or more."""
+    would be (the browser tests are meant to pass with both cores busy). The tests that drive
+    the real-time demo and assert on its robot or on how its page keeps up (marker
+    ``exclusive``) never run beside the --help examples, whose live demos would make it six or
+    more."""
     if item.get_closest_marker("browser") is not None:
         return "browser"
     if item.path.name == "test_help_examples.py":

@@ -9,7 +9,9 @@ tick, and drawing its provisional newest rows too, so the page shows frames a fe
 the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
 a second, the stride table once a stride has ended (checked every ``stride_period_s``) and the
 template figure every ``analysis_period_s``. Each tick's messages go out as
-one batch (:func:`~jerboa_lab.webui.server.one_batch`), so the browser draws them in one frame.
+one batch (:func:`~jerboa_lab.webui.server.one_batch`), so the browser draws them in one frame,
+and a tick waits while a page is still drawing older ones (:mod:`~jerboa_lab.webui.pacing`: a
+page short of CPU draws fewer updates instead of falling ever further behind).
 The alarm banner (:func:`jerboa_lab.webui.views.alarms`: FAULT, e-stop, heartbeat lost, stale
 data, motor temperature, implausible pose, recorder failure) is pinned over every tab and updated
 with the page; the stride table is the session's (:class:`~jerboa_lab.webui.template_panel.
@@ -39,7 +41,7 @@ import numpy as np
 from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import Profile
 from jerboa_lab.webui import events as event_log
-from jerboa_lab.webui import plotbuilder, sagittal, template_panel, timeline, views
+from jerboa_lab.webui import pacing, plotbuilder, sagittal, template_panel, timeline, views
 from jerboa_lab.webui import render as figures
 from jerboa_lab.webui.app import LabApp
 from jerboa_lab.webui.server import one_batch
@@ -157,8 +159,13 @@ whether or not anything changed; a browser without a GPU renders it in software 
 each frame back, a 20-600 ms stall of the page's main thread (docs/webui.md, Performance)."""
 
 
-def _clock_html(text: str) -> str:
-    return f'<div style="font-size:12px;color:#555;padding:0 12px 8px">{text}</div>'
+def _clock_html(text: str, update: int | None = None) -> str:
+    # id and data-update: the page's pacing script reads the update number here (pacing.py)
+    number = "" if update is None else f' data-update="{update}"'
+    return (
+        f'<div id="jerboa-clock"{number} style="font-size:12px;color:#555;padding:0 12px 8px">'
+        f"{text}</div>"
+    )
 
 
 class Dashboard:
@@ -181,8 +188,11 @@ class Dashboard:
         analysis_window_s: float = 20.0,
         stride_period_s: float = 0.05,
         show_3d: bool = False,
+        pacer: pacing.PagePacer | None = None,
     ) -> None:
         self.app = app
+        # flow control: the next page update waits for pages still drawing (pacing.py)
+        self.pacer = pacer if pacer is not None else pacing.PagePacer()
         self.show_3d = show_3d
         self.feed = feed
         self.profile = profile
@@ -226,6 +236,8 @@ class Dashboard:
         app.alarms = self.current_alarms
         # a replay waiting for its first browser starts when one connects
         app.on_trusted_client(lambda _client: self.timeline.on_client())
+        app.on_trusted_client(self._attach_pacer)
+        app.web.viser.on_client_disconnect(lambda client: self.pacer.forget(client.client_id))
         if app.control is not None:  # markers need a token, and a live session to mark
             app.on_trusted_client(self._build_client_markers)
             app.control.on_event(self._on_control_event)
@@ -459,6 +471,22 @@ class Dashboard:
         if self.show_3d:
             self.request_scene()
 
+    def _attach_pacer(self, client: Any) -> None:
+        """The page's hidden report box and the script that fills it (pacing.py)."""
+        from viser import _messages
+
+        box = client.gui.add_text(pacing.REPORT_LABEL, "", order=1e9)
+        pacer, page = self.pacer, client.client_id
+
+        async def on_report(_event: Any) -> None:  # on viser's event loop: no thread hop
+            pacer.report(page, box.value)
+
+        box.on_update(on_report)
+        # viser's own way to run a script in one page (it sends plotly.js so)
+        client.gui._websock_interface.queue_message(
+            _messages.RunJavascriptMessage(source=pacing.page_script())
+        )
+
     # ------------------------------------------------------------------ loop
     def _on_batch(self, _batch: Any) -> None:
         self._fresh.set()  # the feed's pump thread: keep it short
@@ -510,6 +538,7 @@ class Dashboard:
             if self._tapped:
                 self._fresh.clear()
                 self._fresh.wait(fresh_wait_s)
+            self.pacer.wait(self.period_s)  # a page still drawing: send when it has drawn
             try:
                 self.update()
             except Exception:
@@ -543,8 +572,16 @@ class Dashboard:
         return Body(int(code[known[-1]])).label if known.size else None
 
     def update(self) -> None:
-        """One page update: scene + time series; health and analysis when due."""
+        """One page update: scene + time series; health and analysis when due. While a page
+        is more than the pacer's ``in_flight`` updates behind, only the alarm lines beside each
+        E-STOP are refreshed and nothing is sent (pacing.py)."""
         now = time.time()
+        if self.pacer.holding():
+            self.pacer.held += 1
+            tel = self.feed.telemetry_window(max(self.window_s, TRACE_S) + 0.2)
+            if len(tel):
+                self._refresh_alarm_lines(tel, now)
+            return
         span = max(self.window_s, TRACE_S) + 0.2
         provisional = getattr(self.feed, "provisional_window", None)
         # drawn: the final rows plus the provisional newest ones; the overlay and health read
@@ -583,8 +620,10 @@ class Dashboard:
                 self.clock_html.content = _clock_html(
                     views.clock_text(
                         shown, float(view.t[-1]), self.updates, 1000 * (time.time() - shown)
-                    )
+                    ),
+                    self.updates,
                 )
+                self.pacer.sent(self.updates)
             self.timeline_controls.refresh(self._tl_state, key[0] if key else None)
             self._stale = stale
             banner = status_banner(self._tl_state, None if newest is None else now - newest)
@@ -607,8 +646,24 @@ class Dashboard:
         return list(self.alarm_lines)
 
     def _update_alarms(self, tel: Any, now: float) -> None:
+        lines = self._alarms(tel, now)
+        if lines == self.alarm_lines and self._alarm_shown:
+            return
+        self.alarm_lines = lines
+        self._alarm_shown = True
+        self.alarm_html.content = alarm_banner_html(lines)
+
+    def _refresh_alarm_lines(self, tel: Any, now: float) -> None:
+        """The alarm lines without the banner (held by the pacer): the per-page E-STOP panels
+        read them; the banner follows at the next page update."""
+        lines = self._alarms(tel, now)
+        if lines != self.alarm_lines:
+            self.alarm_lines = lines
+            self._alarm_shown = False
+
+    def _alarms(self, tel: Any, now: float) -> list[str]:
         control = self.app.control
-        lines = views.alarms(
+        return views.alarms(
             tel,
             self.profile,
             now=now,
@@ -617,11 +672,6 @@ class Dashboard:
             expect_data=control is not None or self._plotted_t is not None,
             last_seen_unix=self._plotted_t,
         )
-        if lines == self.alarm_lines and self._alarm_shown:
-            return
-        self.alarm_lines = lines
-        self._alarm_shown = True
-        self.alarm_html.content = alarm_banner_html(lines)
 
     _alarm_shown = False
 

@@ -211,6 +211,55 @@ def test_dashboard_update_pushes_the_feed(sim_tel, profile):
         web.stop()
 
 
+def test_a_page_still_drawing_holds_the_next_update_and_its_report_releases_it(sim_tel, profile):
+    """Flow control (pacing.py) in the dashboard: the clock line carries the update number the
+    page's script reports; while a page is ``in_flight`` updates behind, an update sends no
+    chart, clock or robot message, and the alarm lines beside the E-STOP still follow."""
+    import re
+
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.dashboard import Dashboard
+    from jerboa_lab.webui.pacing import PagePacer
+    from jerboa_lab.webui.server import free_port, open_server
+
+    feed = ReplayFeed(sim_tel, speed=1.0)
+    web = open_server(port=free_port())
+    try:
+        app = LabApp(web, profile, None)
+        dash = Dashboard(app, feed, profile, overlay=None, pacer=PagePacer(in_flight=2))
+        time.sleep(0.5)
+        dash.update()
+        number = re.search(r'data-update="(\d+)"', dash.clock_html.content)
+        assert number and int(number.group(1)) == dash.updates == 1
+        dash.pacer.report(42, "1")  # a page drew update 1
+        for n in (2, 3):
+            assert dash.pacer.holding() == []
+            time.sleep(0.2)
+            dash.update()
+            assert dash.updates == n
+        assert dash.pacer.holding() == [42]  # two behind: hold
+        clock, chart = dash.clock_html.content, dash.plots["height"].data[1].copy()
+        time.sleep(0.2)
+        dash.update()
+        assert dash.updates == 3 and dash.pacer.held == 1
+        assert dash.clock_html.content == clock
+        np.testing.assert_array_equal(dash.plots["height"].data[1], chart)
+        dash.alarm_lines = ["stale"]  # what the held tick recomputes (no alarm on a replay)
+        dash.update()
+        assert dash.alarm_lines != ["stale"] and dash.updates == 3
+        dash.pacer.report(42, "2")
+        time.sleep(0.2)
+        dash.update()
+        assert dash.updates == 4  # drawn: the next update goes
+        dash.pacer.report(42, "2 hidden")  # a background tab draws nothing: not waited for
+        for _ in range(3):
+            time.sleep(0.1)
+            dash.update()
+        assert dash.updates == 7
+    finally:
+        web.stop()
+
+
 def test_a_gain_change_is_a_marker_at_its_time_on_the_live_charts(sim_tel, profile):
     from jerboa_lab.webui.app import LabApp
     from jerboa_lab.webui.dashboard import PLOTS, Dashboard
