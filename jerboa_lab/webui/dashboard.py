@@ -475,7 +475,12 @@ class Dashboard:
         """The page's hidden report box and the script that fills it (pacing.py)."""
         from viser import _messages
 
-        box = client.gui.add_text(pacing.REPORT_LABEL, "", order=1e9)
+        # In a panel of its own (the page's script hides it): a panel's inputs share one
+        # sender that keeps only the newest message of each 50 ms, so a report beside the
+        # token box could make the typed token be lost (pacing.py).
+        panel = client.gui.add_panel(order=1e9)
+        with panel.add_tab("page report"):
+            box = client.gui.add_text(pacing.REPORT_LABEL, "")
         pacer, page = self.pacer, client.client_id
 
         async def on_report(_event: Any) -> None:  # on viser's event loop: no thread hop

@@ -9,8 +9,8 @@ page waited behind the backlog.
 
 So each page reports the newest update it has drawn. A script that viser runs in the page
 (:data:`PAGE_SCRIPT`) reads the update number off the clock line (``data-update``) and types it
-into a hidden per-page text box (``REPORT_LABEL``), never within 150 ms of a person's input
-(viser's page would drop one or the other). viser's page sends such a change at most every
+into a hidden per-page text box (``REPORT_LABEL``) in a panel of its own, never within 150 ms
+of a person's input (viser's page would drop one or the other). viser's page sends such a change at most every
 50 ms. The dashboard sends update *k* only when every reporting page has drawn update
 *k - in_flight* or newer, so a page is never more than ``in_flight`` updates behind.
 
@@ -35,15 +35,18 @@ from dataclasses import dataclass
 REPORT_LABEL = "page drawn (automatic)"
 
 # Runs once per page (window.jerboaPacer guards a reconnect). Every 20 ms: find the report box by
-# its label and hide its row, and read the clock line's update number. If it changed, or the tab
+# its label and hide its panel (a floating window of its own), and read the clock line's update
+# number. If it changed, or the tab
 # was hidden or shown, or 250 ms passed (a report can be lost, below), set the box the way typing
 # does (the native value setter, then an input event, which React's onChange hears), with a serial
 # number so that each report is a change.
 #
 # A person's input comes first. viser's page sends every input of a panel through one sender
-# that keeps only the newest message of each 50 ms: a report right after a keystroke or a click
-# would replace it, and the token typed or the button clicked would never reach the server. So
-# no report goes out within QUIET_MS of a person's keyboard, pointer or input event.
+# that keeps only the newest message of each 50 ms (and ends that window with a timer, which a
+# busy page runs late): in the panel a person types in, a report could replace a keystroke, or
+# open a window in which the typed token and the click on Unlock meet and the token is lost. So
+# the box has a panel, and a sender, of its own (a per-page floating panel the script hides),
+# and no report goes out within QUIET_MS of a person's keyboard, pointer or input event.
 PAGE_SCRIPT = """
 (() => {
   if (window.jerboaPacer) return;
@@ -59,19 +62,21 @@ PAGE_SCRIPT = """
                       "pointermove", "pointerup", "click", "wheel"]) {
     document.addEventListener(type, person, true);
   }
+  let shell = null;
   const find = () => {
     for (const l of document.querySelectorAll("label")) {
       if (l.textContent.trim() !== LABEL) continue;
       const row = l.parentElement && l.parentElement.parentElement
         && l.parentElement.parentElement.parentElement;
       if (!row) return null;
-      row.style.display = "none";
+      shell = l.closest("[data-floating-window]") || row;
       return row.querySelector("input");
     }
     return null;
   };
   const tick = () => {
     if (!box || !box.isConnected) { box = find(); said = null; }
+    if (shell && shell.style.display !== "none") shell.style.display = "none";
     const clock = document.getElementById("jerboa-clock");
     if (!box || !clock || clock.dataset.update === undefined) return;
     const now = performance.now();

@@ -4,8 +4,7 @@ Chromium's own CPU throttling (4x, the DevTools setting) slows the page's main t
 loaded laptop does. Before the pacer, such a page fell behind by about half a second every second
 (11 s behind 20 s after load, 28 s at 50 s: ``bench/page_lag.py``), and every read of the page
 waited behind the backlog. Paced, the server sends an update only when the page has drawn all
-but the last few, so the page shows frames well under a second old once it has drawn what came
-while it loaded.
+but the last few, so the page keeps showing frames well under a second old.
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ pytestmark = [
 ]
 
 THROTTLE = 4.0  # the page's CPU runs 4x slower than the machine's
-BOUND_S = 5.0  # far below the backlog it had (27 s and growing at 45 s), far above a frame
+BOUND_S = 5.0  # far below the lag it had (27 s and growing at 45 s), far above a frame
 
 
 def page_lag(page) -> tuple[float, float, int]:
@@ -40,37 +39,37 @@ def page_lag(page) -> tuple[float, float, int]:
 
 
 @pytest.mark.exclusive  # a real-time demo under a slowed page: not beside the --help demos
-def test_a_throttled_page_catches_up_and_stays_with_the_live_robot(tmp_path):
-    """The page starts behind by what was sent while it loaded (it reports only once drawn);
-    paced, it catches up and then stays current. Unpaced, its lag only grows."""
+def test_a_page_that_loses_cpu_stays_with_the_live_robot(tmp_path):
+    """The page loads at full speed and catches up; then its CPU is cut to a quarter. Paced, it
+    draws fewer updates and stays current; unpaced, its lag grew by half a second a second.
+    (A page that starts short of CPU starts behind by what came while it loaded: docs/webui.md,
+    Performance, step 7.)"""
     port = free_port()
     with (
         jerboa_lab(["demo", "--no-record", "--duration", "240"], port, tmp_path) as run,
         browser_page() as page,
     ):
-        cdp = page.context.new_cdp_session(page)
-        cdp.send("Emulation.setCPUThrottlingRate", {"rate": THROTTLE})
         open_page(page, run.url)
         # the report box is the page's own business: hidden, never a field a person sees
         assert not page.get_by_text("page drawn (automatic)").first.is_visible()
-        seen = []
+        seen = [page_lag(page)]
         end = time.monotonic() + 120.0
-        while time.monotonic() < end:
-            seen.append(page_lag(page))
-            if seen[-1][0] < BOUND_S:
-                break
+        while seen[-1][0] >= BOUND_S and time.monotonic() < end:
             time.sleep(2.0)
+            seen.append(page_lag(page))
         said = [f"{lag:.1f}/{read:.1f} s (update {n})" for lag, read, n in seen]
-        if seen[-1][0] >= BOUND_S:
-            screenshot(page, "pacing-behind")
         assert seen[-1][0] < BOUND_S, "never caught up; age/read of the page: " + ", ".join(said)
+        cdp = page.context.new_cdp_session(page)
+        cdp.send("Emulation.setCPUThrottlingRate", {"rate": THROTTLE})
         samples = []
-        end = time.monotonic() + 30.0
+        end = time.monotonic() + 40.0
         while time.monotonic() < end:
             time.sleep(2.0)
             samples.append(page_lag(page))
         said = [f"{lag:.1f}/{read:.1f} s (update {n})" for lag, read, n in samples]
-        assert max(lag for lag, _, _ in samples) < BOUND_S, "fell behind again: " + ", ".join(said)
+        if max(lag for lag, _, _ in samples) >= BOUND_S:
+            screenshot(page, "pacing-behind")
+        assert max(lag for lag, _, _ in samples) < BOUND_S, "fell behind: " + ", ".join(said)
         assert max(read for _, read, _ in samples) < BOUND_S, said
         updates = [n for _, _, n in samples]
-        assert updates[-1] - updates[0] >= 28, said  # and it kept drawing (>= 1 update a second)
+        assert updates[-1] - updates[0] >= 38, said  # and it kept drawing (>= 1 update a second)
