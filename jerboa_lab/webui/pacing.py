@@ -36,10 +36,9 @@ REPORT_LABEL = "page drawn (automatic)"
 
 # Runs once per page (window.jerboaPacer guards a reconnect). Every 20 ms: find the report box by
 # its label and hide its panel (a floating window of its own), and read the clock line's update
-# number. If it changed, or the tab
-# was hidden or shown, or 250 ms passed (a report can be lost, below), set the box the way typing
-# does (the native value setter, then an input event, which React's onChange hears), with a serial
-# number so that each report is a change.
+# number. If it changed, or the tab was hidden or shown, or 250 ms passed (a report can be lost,
+# below), set the box the way typing does (the native value setter, then an input event, which
+# React's onChange hears), with a serial number so that each report is a change.
 #
 # A person's input comes first. viser's page sends every input of a panel through one sender
 # that keeps only the newest message of each 50 ms (and ends that window with a timer, which a
