@@ -578,16 +578,16 @@ class Dashboard:
 
     def update(self) -> None:
         """One page update: scene + time series; health and analysis when due. While a page
-        is more than the pacer's ``in_flight`` updates behind, only the alarm lines beside each
+        is the pacer's ``in_flight`` updates behind or more, only the alarm lines beside each
         E-STOP are refreshed and nothing is sent (pacing.py)."""
         now = time.time()
+        span = max(self.window_s, TRACE_S) + 0.2
         if self.pacer.holding():
             self.pacer.held += 1
-            tel = self.feed.telemetry_window(max(self.window_s, TRACE_S) + 0.2)
+            tel = self.feed.telemetry_window(span)
             if len(tel):
                 self._refresh_alarm_lines(tel, now)
             return
-        span = max(self.window_s, TRACE_S) + 0.2
         provisional = getattr(self.feed, "provisional_window", None)
         # drawn: the final rows plus the provisional newest ones; the overlay and health read
         # final rows only
