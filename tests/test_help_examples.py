@@ -104,7 +104,9 @@ def _free_port() -> int:
 
 
 def _cli(args: list[str], cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # TMPDIR: what a command writes to the temporary directory by default (the demo's
+    # recording) stays in the example's own folder, not in the machine's /tmp
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TMPDIR": str(cwd)}
     return subprocess.run(
         [sys.executable, "-m", "jerboa_lab", *args],
         cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env,
