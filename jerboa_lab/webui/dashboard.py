@@ -8,7 +8,8 @@ tick, and drawing its provisional newest rows too, so the page shows frames a fe
 3-D scene only every ``scene_period_s`` or on request (a scene message costs
 the browser 250 ms of continuous WebGL rendering; see docs/webui.md, Performance), health twice
 a second, the stride table once a stride has ended (checked every ``stride_period_s``) and the
-template figure every ``analysis_period_s``. Each tick's messages go out as
+template figure every ``analysis_period_s`` (two threads: the figure's render never holds the
+stride table up). Each tick's messages go out as
 one batch (:func:`~jerboa_lab.webui.server.one_batch`), so the browser draws them in one frame,
 and a tick waits while a page is still drawing older ones (:mod:`~jerboa_lab.webui.pacing`: a
 page short of CPU draws fewer updates instead of falling ever further behind).
@@ -503,10 +504,17 @@ class Dashboard:
             self._tapped = True
         self._thread = threading.Thread(target=self._loop, name="jerboa-dashboard", daemon=True)
         self._thread.start()
-        self._analysis_thread = threading.Thread(
-            target=self._analysis_loop, name="jerboa-analysis", daemon=True
-        )
-        self._analysis_thread.start()
+        # two threads: the figure waits up to seconds on its render worker, and the stride
+        # table must not wait with it (its rows are due within a stride of each touchdown)
+        self._analysis_threads = [
+            threading.Thread(target=loop, name=name, daemon=True)
+            for loop, name in (
+                (self._stride_loop, "jerboa-strides"),
+                (self._figure_loop, "jerboa-figure"),
+            )
+        ]
+        for th in self._analysis_threads:
+            th.start()
         return self
 
     def stop(self) -> None:
@@ -517,21 +525,25 @@ class Dashboard:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
 
-    def _analysis_loop(self) -> None:
-        """The analysis panels, off the page-update thread: the stride table after every stride
-        (a check every ``stride_period_s``), the figure every ``analysis_period_s``."""
-        next_figure = time.monotonic() + self.analysis_period_s
+    def _stride_loop(self) -> None:
+        """The stride table after every stride (a check every ``stride_period_s``)."""
         while not self._stop.wait(self.stride_period_s):
             try:
-                if time.monotonic() >= next_figure:
-                    next_figure = time.monotonic() + self.analysis_period_s
-                    self._update_analysis()
-                else:
-                    self._update_strides()
+                self._update_strides()
+            except Exception:
+                log.exception("stride table update failed")
+
+    def _figure_loop(self) -> None:
+        """The template figure every ``analysis_period_s``, on its own thread: a render waits
+        on the figure worker (1 s and more on a loaded machine), which the stride table's rows
+        must not wait behind."""
+        while not self._stop.wait(self.analysis_period_s):
+            try:
+                self._update_figure()
             except figures.RenderTimeout as e:
                 log.warning("template figure skipped: %s", e)  # named, no traceback
             except Exception:
-                log.exception("analysis panel update failed")
+                log.exception("template figure update failed")
 
     def _loop(self) -> None:
         # With a batch tap, each tick waits for the feed's next batch (the pump hands one on
@@ -823,8 +835,13 @@ class Dashboard:
         )
 
     def _update_analysis(self) -> None:
-        """The stride table if due, then the template figure of ``analysis_window_s``."""
+        """The stride table if due, then the template figure (what the two analysis threads
+        do, in one call)."""
         self._update_strides()
+        self._update_figure()
+
+    def _update_figure(self) -> None:
+        """The template figure of ``analysis_window_s`` and the overlay's error chart."""
         tel = self.feed.telemetry_window(self.analysis_window_s)
         if len(tel) < 200:
             return

@@ -224,10 +224,12 @@ class SessionStrides:
         if "t_listed" in old:
             listed[hit] = old["t_listed"].to_numpy(float)[near[hit]]
         new = new.assign(stride=numbers, t_listed=listed)
-        # the analysed span's touchdowns replace what was there (found again, or no longer found)
-        keep = old[old["t_td"] < float(t_new[0]) - self.match_s]
+        # the analysed span's touchdowns replace what was there (found again, or no longer
+        # found); the table is sorted by t_td, so what is kept is a head of it
+        keep = old.iloc[: int(np.searchsorted(t_old, float(t_new[0]) - self.match_s))]
         merged = pd.concat([keep, new], ignore_index=True) if len(keep) else new
-        merged = merged.sort_values("t_td", kind="stable").reset_index(drop=True)
+        if not merged["t_td"].is_monotonic_increasing:  # a touchdown found late: re-sort
+            merged = merged.sort_values("t_td", kind="stable").reset_index(drop=True)
         if len(merged) > self.max_rows:
             merged = merged.iloc[-self.max_rows :].reset_index(drop=True)
         self.table = merged
@@ -300,6 +302,13 @@ class LiveStrides:
     def update(self, feed: Any, *, force: bool = False) -> Any:
         """Analyse what is new in ``feed`` (``telemetry_window(seconds)``) if a stride may have
         ended; returns the session table (None before the first stride)."""
+        if not force and self._t_analysed is not None:
+            # the check reads only what came since the last analysis (and max_wait_s is the
+            # most that can have come before it is due anyway): a fraction of the window, and
+            # this runs every 50 ms
+            probe = feed.telemetry_window(self.max_wait_s + 2 * self.after_td_s + 0.1)
+            if len(probe) < 2 or not self._due(probe):
+                return self.table
         tel = feed.telemetry_window(self.window_s)
         if len(tel) < 2 or not (force or self._due(tel)):
             return self.table

@@ -415,13 +415,20 @@ def before_after(
     """
     if strides is None or len(strides) == 0:
         return "*no strides yet*"
-    df = strides[strides["valid"].astype(bool)] if "valid" in strides else strides
+    # row indices into numpy columns, not pandas selections: this runs after every stride
+    # over the whole session's table
+    rows = np.arange(len(strides))
+    if "valid" in strides:
+        rows = rows[strides["valid"].to_numpy().astype(bool)]
+    t = strides["t_td"].to_numpy(float)[rows]
     if t_change is None:
-        groups = {"last strides": df.tail(n_before)}
+        groups = {"last strides": rows[-n_before:]}
     else:
-        after = df[df["t_td"] >= t_change]
+        after = rows[t >= t_change]
         n = len(after) if len(after) else n_before
-        groups = {"before": df[df["t_td"] < t_change].tail(n), "since change": after}
+        groups = {"before": rows[t < t_change][-n:], "since change": after}
+    col = {c: strides[c].to_numpy(float) for c in ("kappa", "speed_mean", "apex_z")}
+    peaks = {c: strides[[f"{c}_td", f"{c}_lo"]].to_numpy(float) for c in ("a1", "a2")}
     out = [
         "| | n | apex z (m) | κ mean ± std | speed err (m/s) | a1 peak | a2 peak |",
         "|---|---|---|---|---|---|---|",
@@ -430,16 +437,16 @@ def before_after(
         if len(g) == 0:
             out.append(f"| {label} | 0 | | | | | |")
             continue
-        kappa = g["kappa"].to_numpy(float)
+        kappa = col["kappa"][g]
         speed_err = (
-            float(np.nanmean(g["speed_mean"].to_numpy(float) - xdot_star))
+            float(np.nanmean(col["speed_mean"][g] - xdot_star))
             if xdot_star is not None
             else math.nan
         )
-        a1 = float(np.nanmax(np.abs(g[["a1_td", "a1_lo"]].to_numpy(float))))
-        a2 = float(np.nanmax(np.abs(g[["a2_td", "a2_lo"]].to_numpy(float))))
+        a1 = float(np.nanmax(np.abs(peaks["a1"][g])))
+        a2 = float(np.nanmax(np.abs(peaks["a2"][g])))
         out.append(
-            f"| {label} | {len(g)} | {np.nanmean(g['apex_z']):.3f} | "
+            f"| {label} | {len(g)} | {np.nanmean(col['apex_z'][g]):.3f} | "
             f"{np.nanmean(kappa):.3f} ± {np.nanstd(kappa):.3f} | {speed_err:+.3f} | "
             f"{a1:.4f} | {a2:.4f} |"
         )
@@ -503,17 +510,23 @@ def stride_table_markdown(strides: Any, n: int = 8) -> str:
     has_valid = "valid" in strides
     head = "| " + " | ".join(h for _, h, _ in cols) + (" | valid |" if has_valid else " |")
     sep = "|" + "---|" * (len(cols) + int(has_valid))
+    # the shown columns as lists (not iterrows: a Series per row costs a millisecond or more,
+    # after every stride)
+    tail = strides.tail(n)
+    names = [c for c, _, _ in cols] + (["valid"] if has_valid else [])
+    names += ["reason"] if has_valid and "reason" in strides else []
+    vals = {c: tail[c].tolist() for c in names}
     rows = []
-    for _, r in strides.tail(n).iterrows():
+    for i in range(len(tail)):
         cells = []
         for c, _, f in cols:
-            v = r[c]
+            v = vals[c][i]
             try:
                 cells.append(f.format(v))
             except (TypeError, ValueError):
                 cells.append(str(v))
         if has_valid:
-            why = reason_text(r.get("reason", ""))
-            cells.append("yes" if bool(r["valid"]) else f"no: {why or 'invalid'}")
+            why = reason_text(vals["reason"][i] if "reason" in vals else "")
+            cells.append("yes" if bool(vals["valid"][i]) else f"no: {why or 'invalid'}")
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join([head, sep, *rows])

@@ -422,3 +422,41 @@ def test_dashboard_loop_waits_on_the_feeds_batches_and_runs_without_them(sim_tel
         app.stop()
     finally:
         web.stop()
+
+
+def test_a_slow_template_figure_does_not_hold_the_stride_table_up(profile, monkeypatch):
+    """The template figure waits on its render worker (seconds on a loaded machine): the stride
+    table's rows, due within a stride of each touchdown, keep coming while it waits (each has
+    its own thread; one thread for both listed no stride during a render)."""
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.dashboard import Dashboard
+    from jerboa_lab.webui.server import free_port, open_server
+
+    rendering: list[float] = []
+
+    def slow_render(fn, *args):
+        rendering.append(time.monotonic())
+        time.sleep(3.0)  # a render worker short of CPU
+        return np.zeros((2, 2, 3), np.uint8)
+
+    monkeypatch.setattr("jerboa_lab.webui.render.render", slow_render)
+    tel = run_simulation(SimRequest(body="point-mass", n_strides=40), profile)
+    feed = ReplayFeed(tel, speed=1.0)
+    web = open_server(port=free_port())
+    try:
+        app = LabApp(web, profile, None)
+        dash = Dashboard(app, feed, profile, overlay=None, analysis_period_s=1.5)
+        dash.start()
+        end = time.monotonic() + 20.0
+        while not rendering and time.monotonic() < end:
+            time.sleep(0.01)
+        assert rendering, "the template figure was never rendered"
+        n0 = len(dash.session_strides)
+        time.sleep(2.5)  # the render still waits
+        assert len(rendering) == 1 and time.monotonic() - rendering[0] < 3.0
+        stride_s = 1.0 / 4.0  # the point-mass body hops at about 4 Hz
+        assert len(dash.session_strides) - n0 >= 0.5 * 2.5 / stride_s
+        dash.stop()
+        app.stop()
+    finally:
+        web.stop()
