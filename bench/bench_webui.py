@@ -185,7 +185,11 @@ def _arrivals(marks: list, arrivals: dict[str, float]) -> dict[str, float]:
 
 
 def run(
-    repeats: int = 5, seconds: float = 8.0, view_3d: bool = False, plain_atomic: bool = False
+    repeats: int = 5,
+    seconds: float = 8.0,
+    view_3d: bool = False,
+    plain_atomic: bool = False,
+    page_rate: float | None = None,
 ) -> list[Result]:
     """Measure ``repeats`` consecutive windows of ``seconds`` on one demo + browser
     (``plain_atomic``: each whole page update inside viser's ``atomic()``, the form before
@@ -197,6 +201,7 @@ def run(
     wins: list[dict[str, float]] = []
     args = ["--port", str(port), "--record", str(tmp / "bench.mcap")]
     args += ["--duration", str(repeats * seconds + 90)] + (["--3d-view"] if view_3d else [])
+    args += ["--page-rate", str(page_rate)] if page_rate else []
     entry = None
     if plain_atomic:
         os.environ["JERBOA_BENCH_PLAIN_ATOMIC"] = "1"
@@ -309,10 +314,15 @@ def main() -> None:
         action="store_true",
         help="each whole page update inside atomic() (the reference for webui/server.one_batch)",
     )
+    ap.add_argument(
+        "--page-rate", type=float, help="the demo's --page-rate (default: the demo's default)"
+    )
     a = ap.parse_args()
     global VIEW
     VIEW = tuple(int(v) for v in a.viewport.split("x"))  # type: ignore[assignment]
-    results = run(a.repeats, a.seconds, view_3d=a.view_3d, plain_atomic=a.plain_atomic)
+    results = run(
+        a.repeats, a.seconds, view_3d=a.view_3d, plain_atomic=a.plain_atomic, page_rate=a.page_rate
+    )
     for r in results:
         print(f"{r.name}: {r.ours:.3g} {r.unit} (target {r.target}) {r.spread} {r.note}")
     if a.json:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from jerboa_lab.cli._common import add_force, refuse_existing
+from jerboa_lab.errors import ConfigError
 
 HELP = "simulated robot on a local CAN bus + live dashboard (no hardware)"
 DESCRIPTION = """\
@@ -33,6 +34,11 @@ examples:
   jerboa-lab demo --port 8090 --body planar
   jerboa-lab demo --record demo.mcap --duration 60
 """
+
+
+PAGE_RATE_HZ = 25.0
+"""The dashboard's page updates a second by default (docs/webui.md, Performance)."""
+PAGE_RATE_RANGE = (1.0, 60.0)
 
 
 def add_server_arguments(p: argparse.ArgumentParser) -> None:
@@ -66,6 +72,15 @@ def add_server_arguments(p: argparse.ArgumentParser) -> None:
         "a browser without a GPU pays 20-600 ms of its main thread for each of viser's "
         "once-a-second 3-D frames)",
     )
+    p.add_argument(
+        "--page-rate",
+        metavar="HZ",
+        type=float,
+        default=PAGE_RATE_HZ,
+        help=f"page updates a second: charts, robot drawing, clock (default {PAGE_RATE_HZ:g}; "
+        f"{PAGE_RATE_RANGE[0]:g}-{PAGE_RATE_RANGE[1]:g}). Each costs a browser 10-25 ms of its "
+        "main thread without a GPU; a page that cannot keep up is sent fewer (docs/webui.md)",
+    )
 
 
 def layout_options(args: argparse.Namespace) -> dict:
@@ -75,7 +90,12 @@ def layout_options(args: argparse.Namespace) -> dict:
     from jerboa_lab.webui.layouts import load_layout
 
     layout = load_layout(args.layout) if getattr(args, "layout", None) else None
+    rate = float(getattr(args, "page_rate", PAGE_RATE_HZ))
+    lo, hi = PAGE_RATE_RANGE
+    if not lo <= rate <= hi:  # NaN fails too
+        raise ConfigError(f"--page-rate {rate:g}: must be between {lo:g} and {hi:g} Hz")
     return {
+        "rate_hz": rate,
         "layouts_dir": getattr(args, "layouts", None),
         "layout": layout,
         "show_3d": bool(getattr(args, "view_3d", False)),

@@ -52,6 +52,8 @@ class DashboardSession:
     """A :class:`~jerboa_lab.webui.layouts.Layout` the Plots tab starts with (``--layout``)."""
     show_3d: bool = False
     """Start with the 3-D view shown (``--3d-view``; the Live tab's checkbox switches it)."""
+    rate_hz: float = 25.0
+    """Page updates a second (``--page-rate``)."""
     closers: list[Callable[[], None]] = field(default_factory=list)
 
     def start(self) -> DashboardSession:
@@ -93,6 +95,7 @@ class DashboardSession:
                 layouts_dir=self.layouts_dir,
                 layout=self.layout,
                 show_3d=self.show_3d,
+                rate_hz=self.rate_hz,
             )
             self.closers.append(self.dashboard.stop)  # safe before start: stops what started
             holder["dash"] = self.dashboard
