@@ -157,9 +157,13 @@ def run(args: argparse.Namespace) -> int:
             if n in table:
                 table[n] = table[n].fillna(defaults.get(n, float("nan")))
     n_fell = int(table["fell"].sum())
+    n_still = int(((table["strides"] == 0) & ~table["fell"].astype(bool)).sum())
+    still = ""
+    if n_still:  # too short a run to land twice (or a robot that never took off)
+        still = f" ({n_still} without a whole stride: --duration {args.duration:g} s is too short?)"
     print(
         f"jerboa-lab: {len(table)} points on {args.body}, {args.duration:g} s each: "
-        f"{len(table) - n_fell} hopped throughout, {n_fell} fell",
+        f"{len(table) - n_fell - n_still} hopped throughout{still}, {n_fell} fell",
         file=sys.stderr,
     )
     title = f"{prof.name}, {args.body} body, {args.duration:g} s from rest per point" + (

@@ -25,9 +25,9 @@ Grids run in parallel in worker processes (``jobs``); ``run_grid`` returns a pan
 
 from __future__ import annotations
 
-import functools
 import itertools
 import math
+import multiprocessing
 import os
 import sys
 import time
@@ -124,7 +124,10 @@ def grid(
     if not duration_s > 0:
         raise ConfigError("duration_s must be > 0")
     label = Body.parse(body).label
-    path = None if profile is None else str(load_profile(profile).path)
+    prof = None if profile is None else load_profile(profile)
+    path = None if prof is None else str(prof.path)
+    if prof is not None and not prof.overrides:  # what run_point would parse from the path:
+        _PROFILES.setdefault(path, prof)  # workers forked after this need not parse it again
     combos = itertools.product(*(a.values for a in axes)) if axes else [()]
     return [
         Point(label, dict(zip(names, c, strict=True)), duration_s, seed, path, dict(gains or {}))
@@ -161,16 +164,25 @@ def _slope(v: np.ndarray) -> float:
     return abs(float(np.dot(d0, d1) / np.dot(d0, d0)))
 
 
-@functools.lru_cache(maxsize=4)
+_PROFILES: dict[str | None, Profile] = {}
+"""Parsed profiles by path, at most 4 (see :func:`_profile`)."""
+
+
 def _profile(path: str | None) -> Profile:
-    """The point's profile, parsed once per worker process (TOML + DBC take ~20-150 ms)."""
-    return load_profile(path)
+    """The point's profile, parsed once per process (TOML + DBC take ~20-150 ms); workers
+    forked after :func:`grid` find the grid's own profile here already."""
+    prof = _PROFILES.get(path)
+    if prof is None:
+        if len(_PROFILES) >= 4:
+            del _PROFILES[next(iter(_PROFILES))]
+        prof = _PROFILES[path] = load_profile(path)
+    return prof
 
 
 def run_point(point: Point) -> dict[str, Any]:
     """Run one grid point headless; the result row (varied values first, then COLUMNS)."""
     from jerboa_lab.sim2d.headless import SimLoop
-    from jerboa_lab.sim2d.model import HopperSim
+    from jerboa_lab.sim2d.model import TRUE_FIELDS, default_start
     from jerboa_lab.sim2d.params import SimParams
 
     cpu0 = time.process_time()
@@ -179,7 +191,7 @@ def run_point(point: Point) -> dict[str, Any]:
     gains = {**point.gains, **gains}
     body = Body.parse(point.body)
     params = SimParams.from_profile(prof, body, **over)
-    start = HopperSim(params, seed=point.seed, profile=prof).default_initial()
+    start = default_start(params, point.seed)
     if "x" not in params.locks:
         start.xdot = float(gains.get("xdot_star", prof.gains["xdot_star"].default))
     loop = SimLoop(
@@ -208,7 +220,8 @@ def run_point(point: Point) -> dict[str, Any]:
             if sim.fallen:
                 break
     fell_at = next((t for k, t in events if k == "fall"), None)
-    arr = np.array(td, dtype=np.float64).reshape(len(td), -1)
+    # the width given: a run without a touchdown (too short, or lying) is a row of 0 strides
+    arr = np.array(td, dtype=np.float64).reshape(len(td), len(TRUE_FIELDS))
     strides = max(len(td) - 1, 0)
     row: dict[str, Any] = dict(point.values)
     speed = pitch_last = drift = math.nan
@@ -253,8 +266,6 @@ def run_grid(
 ) -> Any:
     """Run every point (``jobs`` worker processes, default all cores); a pandas DataFrame in
     grid order. ``progress`` draws a bar on stderr."""
-    import pandas as pd
-
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(points) or 1))
     bar = None
     if progress:
@@ -271,23 +282,35 @@ def run_grid(
                 if bar is not None:
                     bar.update(1)
         else:
+            if multiprocessing.get_start_method() == "fork":
+                # imported before the pool forks its workers: they inherit the modules instead
+                # of importing them each (~0.1 s a worker)
+                from jerboa_lab.sim2d import headless  # noqa: F401
             ex = ProcessPoolExecutor(max_workers=n_jobs)
             try:
-                for i, row in enumerate(ex.map(run_point, points, chunksize=1)):
+                results = ex.map(run_point, points, chunksize=1)  # submits all: workers start
+                import pandas  # noqa: F401 - for the table below: while the workers run (~0.3 s)
+
+                for i, row in enumerate(results):
                     rows[i] = row
                     if on_result:
                         on_result(row)
                     if bar is not None:
                         bar.update(1)
-            except BaseException:  # Ctrl-C / SIGTERM: drop the queued points, do not wait
+            except BaseException:  # Ctrl-C / SIGTERM / a point's error: drop the queued points
+                # the workers first: shutdown sets _processes to None (its AttributeError here
+                # hid the point's own error)
+                procs = list((getattr(ex, "_processes", None) or {}).values())
                 ex.shutdown(wait=False, cancel_futures=True)
-                for proc in list(getattr(ex, "_processes", {}).values()):
+                for proc in procs:  # do not wait for the running points
                     proc.terminate()
                 raise
             ex.shutdown()
     finally:
         if bar is not None:
             bar.close()
+    import pandas as pd
+
     varied = list(dict.fromkeys(k for p in points for k in p.values))  # every axis, in order
     return pd.DataFrame(rows, columns=[*varied, *COLUMNS])
 

@@ -257,29 +257,33 @@ class Firmware:
         self._x_raw = x
         phi1 = pitch_m - pitch0
         (d0, d1, d2, d3), (z0, z1, z2, z3) = self._dirs, self._zeros
-        theta1 = 0.5 * (d0 * (pos[0] - z0) + d1 * (pos[1] - z1))
-        theta1dot = 0.5 * (d0 * vel[0] + d1 * vel[1])
-        phi2 = 0.5 * (d2 * (pos[2] - z2) + d3 * (pos[3] - z3))
-        phi2dot = 0.5 * (d2 * vel[2] + d3 * vel[3])
+        p0, p1, p2, p3 = pos  # unpacked once: this runs at 500 Hz
+        v0, v1, v2, v3 = vel
+        theta1 = 0.5 * (d0 * (p0 - z0) + d1 * (p1 - z1))
+        theta1dot = 0.5 * (d0 * v0 + d1 * v1)
+        phi2 = 0.5 * (d2 * (p2 - z2) + d3 * (p3 - z3))
+        phi2dot = 0.5 * (d2 * v2 + d3 * v3)
         fx, fz, fp = self._fx, self._fz, self._fp
         if fp.ready:  # the three alpha-beta trackers, inlined (this runs at 500 Hz)
             a, b, dt = fx.a, fx.b, fx.dt
             bdt = b / dt
             xp = fx.x + fx.v * dt
             r_ = x - xp
-            fx.x, fx.v = xp + a * r_, fx.v + bdt * r_
+            fx.x = x_f = xp + a * r_  # the new values kept in locals too, for the return
+            fx.v = xdot = fx.v + bdt * r_
             xp = fz.x + fz.v * dt
             r_ = z - xp
-            fz.x, fz.v = xp + a * r_, fz.v + bdt * r_
+            fz.x = z_f = xp + a * r_
+            fz.v = zdot = fz.v + bdt * r_
             xp = fp.x + fp.v * dt
             r_ = phi1 - xp
-            fp.x, fp.v = xp + a * r_, fp.v + bdt * r_
+            fp.x = xp + a * r_
+            fp.v = phi1dot = fp.v + bdt * r_
         else:
             fx.update(x)
             fz.update(z)
             fp.update(phi1)
-        z_f, zdot = fz.x, fz.v
-        phi1dot = fp.v
+            x_f, xdot, z_f, zdot, phi1dot = fx.x, fx.v, fz.x, fz.v, fp.v
         ts = theta1 + phi1
         tsdot = theta1dot + phi1dot
         c = math.cos(ts)
@@ -287,7 +291,7 @@ class Firmware:
             c = 0.2
         theta2 = z_f / c
         theta2dot = (zdot * c + z_f * math.sin(ts) * tsdot) / (c * c)
-        return (fx.x, z_f, fx.v, zdot, phi1, phi1dot, theta1, theta1dot, phi2, phi2dot, ts, tsdot,
+        return (x_f, z_f, xdot, zdot, phi1, phi1dot, theta1, theta1dot, phi2, phi2dot, ts, tsdot,
                 self._rho_l - theta2, -theta2dot)  # fmt: skip
 
     def control(self, t: float, sensors: Sensors) -> np.ndarray:
@@ -347,13 +351,26 @@ class Firmware:
             return
 
         _x, _z, xdot, _zd, phi1, phi1d, theta1, _th1d, phi2, phi2d, ts, tsd, chi, chidot = e
+        mode = self.mode
         if t - self._t_phase >= MIN_PHASE_S:  # debounced: no phase change sooner
-            self._switch_phase(t, chi, chidot)
+            # the phase tests here, the changes in _touchdown / _liftoff: no call on the ticks
+            # (nearly all) that change nothing
+            if mode != _STANCE and chi > TD_COMPRESSION_M:
+                mode = self._touchdown(t)
+            elif (
+                mode == _STANCE
+                and (
+                    chi < LO_COMPRESSION_M
+                    or (chidot < 0 and self._k_leg * chi + self._c_leg * chidot <= 0)
+                )
+                or mode not in (_STANCE, _FLIGHT)
+            ):
+                mode = self._liftoff(t)
         g = self.gains
         k_g, k = g["k_g"], g["k"]
         (m11, m12), (m21, m22) = self._m2
         # the paper's four controllers (jerboa_lab.templates.controllers), played back unchanged
-        if self.mode == _STANCE:
+        if mode == _STANCE:
             gv = pump_accel(chi, chidot, self._omega, g["k_t"], g["eps"])  # floats in, float out
             tau_t = self._pump_torque(gv, theta1, phi2)
             if t - self._t_phase > STANDING_S:  # standing, not hopping: keep the tail up too
@@ -458,31 +475,28 @@ class Firmware:
             beta += direction * g["leap"]
         return beta
 
-    def _switch_phase(self, t: float, chi: float, chidot: float) -> None:
-        if t - self._t_phase < MIN_PHASE_S:
-            return
-        if self.mode != _STANCE and chi > TD_COMPRESSION_M:
-            self.mode = _STANCE
-            self._t_phase = t
-            self.stride += 1
-            if self.gains["leap"] != 0.0:  # the leap was this touchdown: one shot, now spent
-                self.gains["leap"] = 0.0
-                self.gains_version += 1
-                self._outbox.append(
-                    ("GainReport", {"param": float(self.profile.gains["leap"].id), "value": 0.0})
-                )
-        elif (
-            self.mode == _STANCE
-            and (
-                chi < LO_COMPRESSION_M
-                or (chidot < 0 and self._k_leg * chi + self._c_leg * chidot <= 0)
+    def _touchdown(self, t: float) -> Mode:
+        """Enter stance at ``t`` (:meth:`_control` tests when: estimated compression above
+        TD_COMPRESSION_M); a pending leap is spent."""
+        self.mode = _STANCE
+        self._t_phase = t
+        self.stride += 1
+        if self.gains["leap"] != 0.0:  # the leap was this touchdown: one shot, now spent
+            self.gains["leap"] = 0.0
+            self.gains_version += 1
+            self._outbox.append(
+                ("GainReport", {"param": float(self.profile.gains["leap"].id), "value": 0.0})
             )
-            or self.mode not in (_STANCE, _FLIGHT)
-        ):
-            self.mode = _FLIGHT
-            self._t_phase = t
-            self._fl[0] = 0.0  # a new flight: a new speed fit
-            self._fl[2] = self._fl[3] = 0.0
+        return _STANCE
+
+    def _liftoff(self, t: float) -> Mode:
+        """Enter flight at ``t`` (:meth:`_control` tests when: compression below
+        LO_COMPRESSION_M, or the estimated leg force at zero while extending)."""
+        self.mode = _FLIGHT
+        self._t_phase = t
+        self._fl[0] = 0.0  # a new flight: a new speed fit
+        self._fl[2] = self._fl[3] = 0.0
+        return _FLIGHT
 
     # ------------------------------------------------------------------------------ own frames
 

@@ -22,7 +22,14 @@ from jerboa_lab.model.frames import Body
 from jerboa_lab.model.profile import GAIN_NAMES, Profile, load_profile
 from jerboa_lab.sim2d.canbus import SensorNoise
 from jerboa_lab.sim2d.firmware import Firmware
-from jerboa_lab.sim2d.model import SENSOR_FIELDS, TRUE_FIELDS, HopperSim, Sensors, TrueState
+from jerboa_lab.sim2d.model import (
+    SENSOR_FIELDS,
+    TRUE_FIELDS,
+    HopperSim,
+    Sensors,
+    TrueState,
+    default_start,
+)
 from jerboa_lab.sim2d.params import SimParams
 
 _ROUND = 1.5 * 2.0**52
@@ -164,10 +171,7 @@ class SimLoop:
         """
         t = (self._tick0 + self.ticks) * self.dt
         sim = self.sim
-        v = sim._read()
-        yaw, elev, pitch, pos, vel, _ = sim.sensor_values(
-            v[1], v[2], v[5], v[7], v[8], v[11], v[12]
-        )
+        v, yaw, elev, pitch, pos, vel = sim._read_sensors()  # _read + sensor_values in one call
         fw = self.firmware
         if self.noise is not None:  # one sample per sensor, read by the firmware and sent
             nz = self._noise_row()
@@ -322,7 +326,7 @@ def simulate(
     bod = Body.parse(body)
     if initial is None:
         params = SimParams.from_profile(prof, bod, **param_overrides)
-        start = HopperSim(params, seed=seed, profile=prof).default_initial()
+        start = default_start(params, seed)
         g0 = prof.default_gains() | dict(gains or {})
         if "x" not in params.locks:
             spec = prof.gains["xdot_star"]

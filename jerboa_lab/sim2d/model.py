@@ -123,6 +123,26 @@ def _body_view(body: pymunk.Body) -> memoryview | None:
         return None
 
 
+def _jittered_start(p: SimParams, rng: np.random.Generator) -> TrueState:
+    """:meth:`HopperSim.default_initial` with the jitter drawn from ``rng``."""
+    j = rng.uniform(-1.0, 1.0, size=3)
+    return TrueState(
+        z=p.leg_length_m + 0.04 + 0.002 * j[0],
+        phi1=0.0 if "phi1" in p.locks else 0.01 * j[1],
+        phi2=0.02 * j[2],
+        theta2=p.leg_length_m,
+    )
+
+
+def default_start(params: SimParams, seed: int = 0) -> TrueState:
+    """What ``HopperSim(params, seed=seed).default_initial()`` returns, without building the
+    physics (~0.6 ms a grid point): that constructor's own start takes the seed's first draw,
+    ``default_initial`` the next."""
+    rng = np.random.default_rng(seed)
+    _jittered_start(params, rng)
+    return _jittered_start(params, rng)
+
+
 class HopperSim:
     """The simulated robot's physics. ``step`` advances it under per-motor torques."""
 
@@ -150,6 +170,8 @@ class HopperSim:
         self._toe_weight = params.toe_mass_kg * params.gravity_mps2
         self._stall = params.motor_stall_nm
         self._hz = params.physics_hz
+        self._h = 1.0 / self._hz  # a physics step (s)
+        self._slip_window = 2.0 / self._hz  # see _check
         self._n = 0  # physics steps taken
         self._in_contact = False
         self._slipping = False
@@ -260,14 +282,7 @@ class HopperSim:
 
     def default_initial(self) -> TrueState:
         """At rest in the air, leg straight down, 40 mm above touchdown; the seed jitters it."""
-        p = self.params
-        j = self._rng.uniform(-1.0, 1.0, size=3)
-        return TrueState(
-            z=p.leg_length_m + 0.04 + 0.002 * j[0],
-            phi1=0.0 if "phi1" in p.locks else 0.01 * j[1],
-            phi2=0.02 * j[2],
-            theta2=p.leg_length_m,
-        )
+        return _jittered_start(self.params, self._rng)
 
     def reset(self, s: TrueState) -> None:
         """Place every body at state ``s`` (locked DOFs forced to their locks; time starts at s.t).
@@ -317,36 +332,47 @@ class HopperSim:
         """State values in TRUE_FIELDS order."""
         if self._views is None:
             return self._read_accessors()
+        return self._read_sensors()[0]
+
+    def _read_sensors(self) -> tuple:
+        """``(state, yaw, elevation, pitch, motor pos, motor vel)``: the state (:meth:`_read`,
+        TRUE_FIELDS order) and its :meth:`sensor_values` in one call, the headless loop's form
+        (one call instead of two, the sensors from the state's own locals instead of seven
+        indexings and a seven-argument call). The same operations in the same order as
+        ``sensor_values``, so the same floats (tests/sim2d/test_envelope.py pins it)."""
+        if self._views is None:
+            v = self._read_accessors()
+            return (v, *self.sensor_values(v[1], v[2], v[5], v[7], v[8], v[11], v[12])[:5])
         c, th, ta, to = self._views
-        phi1, phi1d = c[_A], c[_W]
+        cos = math.cos
+        # literal offsets into the cpBody views (p = 8, 9; v = 10, 11; angle 14, w 15), as in
+        # _substeps: the loop reads the state every tick
+        phi1, phi1d = c[14], c[15]
         cx, cz = self._cog
-        cs, sn = math.cos(phi1), math.sin(phi1)
-        x = c[_P] - (cs * cx - sn * cz)  # the hip: the chassis origin, not its CoG
-        z = c[_P + 1] - (sn * cx + cs * cz)
-        vx, vz = th[_V], th[_V + 1]  # the thigh's CoG is the hip
-        tpx = to[_P]
-        dx, dz = tpx - x, to[_P + 1] - z
+        cs, sn = cos(phi1), math.sin(phi1)
+        x = c[8] - (cs * cx - sn * cz)  # the hip: the chassis origin, not its CoG
+        z = c[9] - (sn * cx + cs * cz)
+        vx, vz = th[10], th[11]  # the thigh's CoG is the hip
+        tpx = to[8]
+        dx, dz = tpx - x, to[9] - z
         th2 = math.sqrt(dx * dx + dz * dz)
-        th2d = (dx * (to[_V] - vx) + dz * (to[_V + 1] - vz)) / th2
-        force = self._k * (self._rest - th2) - self._c * th2d
+        th2d = (dx * (to[10] - vx) + dz * (to[11] - vz)) / th2
+        theta1, theta1d = th[14] - phi1, th[15] - phi1d
+        phi2, phi2d = ta[14] - phi1, ta[15] - phi1d
+        state = (self._n / self._hz, x, z, vx, vz, phi1, phi1d, theta1, theta1d, th2, th2d, phi2,
+                 phi2d, self._in_contact, tpx, self._slipping,
+                 self._k * (self._rest - th2) - self._c * th2d)  # fmt: skip
+        r, h, yaw0, elev0, pitch0 = self._boom  # the sensors: as sensor_values
+        sin_e = (z - h) / r
+        elev = math.asin(-1.0 if sin_e < -1.0 else 1.0 if sin_e > 1.0 else sin_e)
+        (d0, d1, d2, d3), (z0, z1, z2, z3) = self._dirs, self._zeros
         return (
-            self._n / self._hz,
-            x,
-            z,
-            vx,
-            vz,
-            phi1,
-            phi1d,
-            th[_A] - phi1,
-            th[_W] - phi1d,
-            th2,
-            th2d,
-            ta[_A] - phi1,
-            ta[_W] - phi1d,
-            self._in_contact,
-            tpx,
-            self._slipping,
-            force,
+            state,
+            x / (r * cos(elev)) + yaw0,
+            elev + elev0,
+            phi1 + pitch0,
+            (z0 + d0 * theta1, z1 + d1 * theta1, z2 + d2 * phi2, z3 + d3 * phi2),
+            (d0 * theta1d, d1 * theta1d, d2 * phi2d, d3 * phi2d),
         )
 
     def _read_accessors(self) -> tuple:
@@ -446,7 +472,8 @@ class HopperSim:
         """Advance ``dt`` seconds under per-motor torques (motor frames), saturated at stall."""
         if len(motor_torque_nm) != 4:
             raise ValueError("motor_torque_nm needs one torque per motor (4)")
-        self._advance(max(1, int(round(dt * self._hz))), tuple(motor_torque_nm))
+        # floats here, once: the hot loop's commands are floats already (see _set_torques)
+        self._advance(max(1, int(round(dt * self._hz))), tuple(float(v) for v in motor_torque_nm))
 
     def _advance(self, n: int, cmd: tuple) -> None:
         """:meth:`step` for ``n`` physics steps under a 4-tuple of motor torques."""
@@ -459,38 +486,36 @@ class HopperSim:
         space._locked = True
         try:
             if self._views is None:
-                self._substeps_accessors(n, 1.0 / self._hz, tau_h, tau_t)
+                self._substeps_accessors(n, self._h, tau_h, tau_t)
             else:
-                self._substeps(n, 1.0 / self._hz, tau_h, tau_t)
+                self._substeps(n, self._h, tau_h, tau_t)
         finally:
             space._locked = False
         self._check()
 
     def _set_torques(self, cmd: tuple) -> None:
-        """Saturate a new command at stall; the joint torques and motor currents it makes."""
+        """Saturate a new command (4 floats: :meth:`step` converts) at stall; the joint torques
+        and motor currents it makes. The hot loop's command changes every tick: plain locals,
+        no indexing."""
         self._cmd_last = cmd
         lim = self._stall
         c0, c1, c2, c3 = cmd
-        tau = (
-            lim if c0 > lim else -lim if c0 < -lim else float(c0),
-            lim if c1 > lim else -lim if c1 < -lim else float(c1),
-            lim if c2 > lim else -lim if c2 < -lim else float(c2),
-            lim if c3 > lim else -lim if c3 < -lim else float(c3),
-        )
+        t0 = lim if c0 > lim else -lim if c0 < -lim else c0
+        t1 = lim if c1 > lim else -lim if c1 < -lim else c1
+        t2 = lim if c2 > lim else -lim if c2 < -lim else c2
+        t3 = lim if c3 > lim else -lim if c3 < -lim else c3
+        tau = (t0, t1, t2, t3)
         if tau == self._tau_last:
             return
         self._tau_last = tau
         kt = self._kt
         if kt is not None:  # plain K_T: skip the general (table) conversion
-            self._current_t = (tau[0] / kt, tau[1] / kt, tau[2] / kt, tau[3] / kt)
+            self._current_t = (t0 / kt, t1 / kt, t2 / kt, t3 / kt)
         else:
             cur = np.asarray(self.profile.torque.current(list(tau)), dtype=np.float64)
             self._current_t = tuple(cur.tolist())
-        d = self._dirs
-        self.applied_joint_torque_nm = (
-            d[0] * tau[0] + d[1] * tau[1],
-            d[2] * tau[2] + d[3] * tau[3],
-        )
+        d0, d1, d2, d3 = self._dirs
+        self.applied_joint_torque_nm = (d0 * t0 + d1 * t1, d2 * t2 + d3 * t3)
 
     def _substeps(self, n: int, h: float, tau_h: float, tau_t: float) -> None:
         """``n`` physics steps of ``h`` under constant joint torques, reading and writing the
@@ -519,7 +544,7 @@ class HopperSim:
             ldot = ux * (to[10] - th[10]) + uz * (to[11] - th[11])
             f = k * (rest - length) - khc * ldot
             fx, fz = f * ux, f * uz
-            if fz < toe_weight and self._in_contact:  # the leg presses the toe down
+            if self._in_contact and fz < toe_weight:  # the leg presses the toe down
                 self._t_loaded = nn * h  # the ground force is still > 0 at this time
             to[12] = fx
             to[13] = fz
@@ -564,18 +589,15 @@ class HopperSim:
 
     def _check(self) -> None:
         """Slip and fall detection, once per call to :meth:`step`."""
-        t = self._n / self._hz
         views = self._views
-        if (
-            self._in_contact
-            and t - self._t_loaded < 2.0 / self._hz
-            and t - self._t_begin > SLIP_GRACE_S
-        ):
-            vx = views[3][10] if views is not None else _cp.cpBodyGetVelocity(self.toe._body).x
-            slipping = abs(vx) > SLIP_SPEED_MPS
-            if slipping and not self._slipping:
-                self.events.append(("slip", t))
-            self._slipping = slipping
+        if self._in_contact:  # (the time only when needed: this runs at 500 Hz)
+            t = self._n / self._hz
+            if t - self._t_loaded < self._slip_window and t - self._t_begin > SLIP_GRACE_S:
+                vx = views[3][10] if views is not None else _cp.cpBodyGetVelocity(self.toe._body).x
+                slipping = abs(vx) > SLIP_SPEED_MPS
+                if slipping and not self._slipping:
+                    self.events.append(("slip", t))
+                self._slipping = slipping
         if not self._fallen:
             if views is not None:  # literal offsets (_P + 1, _A): this runs at 500 Hz
                 z, a = views[1][9], views[0][14]  # the hip (thigh CoG), the pitch
@@ -584,4 +606,4 @@ class HopperSim:
                 z, a = _cp.cpBodyGetPosition(c).y, _cp.cpBodyGetAngle(c)
             if z < FALL_HEIGHT_M or a > FALL_PITCH_RAD or a < -FALL_PITCH_RAD:
                 self._fallen = True
-                self.events.append(("fall", t))
+                self.events.append(("fall", self._n / self._hz))

@@ -166,3 +166,48 @@ def test_envelope_cli_writes_figure_table_and_safe_json_and_refuses_to_overwrite
     }  # fmt: skip
     assert main(args) == 1  # the outputs exist: refused without --force
     assert main([*args, "--force"]) == 0
+
+
+def test_a_point_without_a_touchdown_is_a_row_of_zero_strides(profile):
+    """A run too short to reach the ground (1 ms; the robot starts 40 mm above touchdown) is a
+    row of 0 strides and NaN metrics, not a crash (it used to fail reshaping an empty array)."""
+    row = run_point(Point("point-mass", {"k_p": 0.25}, 0.001))
+    assert row["strides"] == 0 and not row["fell"]
+    for col in ("speed_mps", "spectral_radius", "spectral_radius_vertical", "apex_z_m",
+                "fell_at_s", "strides_to_failure"):  # fmt: skip
+        assert math.isnan(row[col]), col
+    table = run_grid(grid("point-mass", [Axis("k_p", (0.25, 0.3))], duration_s=0.001), jobs=1)
+    assert list(table.strides) == [0, 0] and table.speed_mps.isna().all()
+
+
+@pytest.mark.parametrize("body", ["vertical", "point-mass", "planar"])
+def test_the_hot_loops_fused_read_is_read_and_sensor_values(profile, body):
+    """SimLoop.advance reads the state and the sensors in one call (HopperSim._read_sensors);
+    it must give exactly (==) what _read and sensor_values give, tick after tick, hopping."""
+    loop = SimLoop(profile, body)
+    sim = loop.sim
+    for _ in range(1500):
+        v = sim._read()
+        fused = sim._read_sensors()
+        assert fused == (v, *sim.sensor_values(v[1], v[2], v[5], v[7], v[8], v[11], v[12])[:5])
+        loop.advance()
+        assert loop.last_state == v
+    assert any(k == "td" for k, _ in sim.events)
+
+
+def test_default_start_is_a_new_sims_default_initial(profile):
+    """run_point and simulate take the start state without building a physics space for it."""
+    from jerboa_lab.sim2d.model import HopperSim, default_start
+
+    for body in ("vertical", "point-mass", "planar"):
+        p = SimParams.from_profile(profile, body)
+        for seed in (0, 7):
+            assert default_start(p, seed) == HopperSim(p, seed=seed).default_initial()
+
+
+def test_a_points_error_in_a_worker_reaches_the_caller_as_itself(profile):
+    """run_grid's clean-up after a failed point used to raise an AttributeError of its own
+    (the executor's process table is gone after shutdown), hiding the point's error."""
+    bad = Point("vertical", {}, 0.01, gains={"no_such_gain": 1.0})
+    with pytest.raises(ConfigError, match="no_such_gain"):
+        run_grid([bad, bad, bad], jobs=2)
