@@ -211,3 +211,19 @@ def test_a_points_error_in_a_worker_reaches_the_caller_as_itself(profile):
     bad = Point("vertical", {}, 0.01, gains={"no_such_gain": 1.0})
     with pytest.raises(ConfigError, match="no_such_gain"):
         run_grid([bad, bad, bad], jobs=2)
+
+
+def test_envelope_cli_names_points_too_short_for_a_whole_stride(tmp_path, capsys):
+    """`--duration 0.001` (the robot starts above the ground): the table is written, and the
+    summary says the points took no whole stride instead of "hopped throughout"."""
+    import pandas as pd
+
+    from jerboa_lab.cli import main
+
+    out = tmp_path / "short.csv"
+    args = ["envelope", "--body", "point-mass", "--vary", "k_p=0.25:0.3:0.05", "--duration",
+            "0.001", "--jobs", "2", "--no-progress", "-o", str(out)]  # fmt: skip
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "0 hopped throughout (2 without a whole stride" in err and "internal error" not in err
+    assert list(pd.read_csv(out).strides) == [0, 0]
