@@ -11,6 +11,7 @@ from typing import Any
 
 from jerboa_lab.cli._common import add_force, refuse_existing
 from jerboa_lab.errors import ConfigError
+from jerboa_lab.webui.pacing import PAGE_RATE_HZ, PAGE_RATE_RANGE
 
 HELP = "simulated robot on a local CAN bus + live dashboard (no hardware)"
 DESCRIPTION = """\
@@ -34,11 +35,6 @@ examples:
   jerboa-lab demo --port 8090 --body planar
   jerboa-lab demo --record demo.mcap --duration 60
 """
-
-
-PAGE_RATE_HZ = 25.0
-"""The dashboard's page updates a second by default (docs/webui.md, Performance)."""
-PAGE_RATE_RANGE = (1.0, 60.0)
 
 
 def add_server_arguments(p: argparse.ArgumentParser) -> None:

@@ -2,7 +2,7 @@
 
 Shared (broadcast) views only: every browser sees the same plots, drawn from telemetry and the
 analysis code, never from frames. A background thread updates the time series and the 2-D
-robot drawing (:mod:`jerboa_lab.webui.sagittal`) at ``rate_hz`` (25 Hz by default) when new
+robot drawing (:mod:`jerboa_lab.webui.sagittal`) at ``rate_hz`` (32 Hz by default) when new
 rows exist (with a feed that hands on batches, right after the first batch that follows each
 tick, and drawing its provisional newest rows too, so the page shows frames a few ms old), the
 3-D scene only every ``scene_period_s`` or on request (a scene message costs
@@ -179,7 +179,7 @@ class Dashboard:
         profile: Profile,
         *,
         window_s: float = 5.0,
-        rate_hz: float = 25.0,
+        rate_hz: float = pacing.PAGE_RATE_HZ,
         max_points: int = 440,
         scene_period_s: float = 30.0,
         overlay: Any = None,

@@ -32,6 +32,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+PAGE_RATE_HZ = 32.0
+"""Page updates a second by default (``--page-rate``). The page draws about 30 of them: an
+update that comes within a frame of the one before is drawn with it (docs/webui.md, Performance,
+step 3)."""
+PAGE_RATE_RANGE = (1.0, 60.0)
+"""The page rates a user may choose: one a second to one a frame at 60 Hz."""
+
 REPORT_LABEL = "page drawn (automatic)"
 
 # Runs once per page (window.jerboaPacer guards a reconnect). Every 20 ms: find the report box by

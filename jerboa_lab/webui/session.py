@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from jerboa_lab.model.profile import Profile
+from jerboa_lab.webui.pacing import PAGE_RATE_HZ
 from jerboa_lab.webui.server import DEFAULT_HOST, DEFAULT_PORT, open_server
 
 SAFETY_BANNER = (
@@ -52,7 +53,7 @@ class DashboardSession:
     """A :class:`~jerboa_lab.webui.layouts.Layout` the Plots tab starts with (``--layout``)."""
     show_3d: bool = False
     """Start with the 3-D view shown (``--3d-view``; the Live tab's checkbox switches it)."""
-    rate_hz: float = 25.0
+    rate_hz: float = PAGE_RATE_HZ
     """Page updates a second (``--page-rate``)."""
     closers: list[Callable[[], None]] = field(default_factory=list)
 
