@@ -1,7 +1,7 @@
 """An append-only column store for live telemetry: appends copy rows in, reads are views.
 
 The live converter appends a few dozen rows per update and the dashboard reads the newest
-seconds 25 times a second. Concatenating parts on every read cost a copy of everything read;
+seconds 32 times a second. Concatenating parts on every read cost a copy of everything read;
 here a read is one slice per column. Space a reader may hold is never written again: when the
 arrays are full, the newest ``keep_rows`` move to other arrays, and views taken before stay
 valid. The arrays moved from are reused at the next move when no view of them is left (a

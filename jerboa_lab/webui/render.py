@@ -1,8 +1,9 @@
 """Figures rendered in a worker process, so matplotlib never holds the dashboard's GIL.
 
 A template figure takes a few hundred milliseconds of matplotlib; drawn on the dashboard's own
-process it would stall the 25 Hz page updates each time. :func:`render` runs a module-level figure
-function in one spawned worker process (started on first use) and waits for the image there.
+process it would stall the page updates (32 a second) each time. :func:`render` runs a
+module-level figure function in one spawned worker process (started on first use) and waits for
+the image there (the dashboard waits on its own thread: the stride table has another).
 """
 
 from __future__ import annotations
