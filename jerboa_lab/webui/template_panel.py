@@ -305,12 +305,12 @@ class LiveStrides:
         if not force and self._t_analysed is not None:
             # the check reads only what came since the last analysis (and max_wait_s is the
             # most that can have come before it is due anyway): a fraction of the window, and
-            # this runs every 50 ms
+            # this runs every 50 ms. Before the first analysis, it is due.
             probe = feed.telemetry_window(self.max_wait_s + 2 * self.after_td_s + 0.1)
             if len(probe) < 2 or not self._due(probe):
                 return self.table
         tel = feed.telemetry_window(self.window_s)
-        if len(tel) < 2 or not (force or self._due(tel)):
+        if len(tel) < 2:
             return self.table
         last = self.session.last_td
         start = self.session._t_start
