@@ -22,7 +22,6 @@ Both clocks are this machine's (the robot runs in a child process of the demo).
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import os
 import statistics
 import sys
@@ -32,7 +31,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from common import Result, start_demo  # noqa: E402
+from common import Result, busy_loops, percentile, start_demo  # noqa: E402
 
 from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS, stop_process  # noqa: E402
 from jerboa_lab.webui.server import free_port  # noqa: E402
@@ -69,16 +68,6 @@ WATCH = r"""
 """
 
 
-def _busy() -> None:
-    while True:
-        pass
-
-
-def percentile(v: list[float], q: float) -> float:
-    s = sorted(v)
-    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
-
-
 def run(repeats: int = 1, seconds: float = 60.0, busy: int = 0, dump: bool = False) -> list[Result]:
     """One demo and page, watched for ``seconds`` (``repeats`` is accepted for bench/run.py and
     ignored: the figure is over every stride of the one run)."""
@@ -88,12 +77,9 @@ def run(repeats: int = 1, seconds: float = 60.0, busy: int = 0, dump: bool = Fal
     tmp = Path(tempfile.mkdtemp(prefix="bench-stride-rows-"))
     args = ["--port", str(port), "--record", str(tmp / "bench.mcap")]
     args += ["--duration", str(seconds + 90)]
-    loops = [multiprocessing.Process(target=_busy, daemon=True) for _ in range(busy)]
     proc = start_demo(args, tmp)
     try:
-        for p in loops:
-            p.start()
-        with sync_playwright() as pw:
+        with busy_loops(busy), sync_playwright() as pw:
             b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = b.new_page(viewport={"width": 1600, "height": 1000})
             page.goto(f"http://127.0.0.1:{port}")
@@ -108,8 +94,6 @@ def run(repeats: int = 1, seconds: float = 60.0, busy: int = 0, dump: bool = Fal
             rows, offsets = page.evaluate("() => [window.__rows, window.__offsets]")
             b.close()
     finally:
-        for p in loops:
-            p.terminate()
         stop_process(proc)
     offset = statistics.median(offsets)
     delays, strides = [], []

@@ -40,7 +40,7 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from common import Result, start_demo  # noqa: E402
+from common import Result, percentile, start_demo  # noqa: E402
 
 from jerboa_lab.webui.headless_browser import CHROMIUM, GL_COUNTER  # noqa: E402
 from jerboa_lab.webui.headless_browser import CHROMIUM_ARGS as ARGS  # noqa: E402
@@ -139,11 +139,6 @@ def main_thread_s(cdp: Any) -> float:
     """CPU time the page's main thread has spent in tasks so far (Chrome's TaskDuration, s)."""
     metrics = cdp.send("Performance.getMetrics")["metrics"]
     return next(m["value"] for m in metrics if m["name"] == "TaskDuration")
-
-
-def percentile(v: list[float], q: float) -> float:
-    s = sorted(v)
-    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
 
 
 def _window(marks: list, c0: float, c1: float, w0: float, w1: float) -> dict[str, float]:

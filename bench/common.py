@@ -9,7 +9,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,24 @@ def timed(fn: Callable[[], Any], repeats: int = 5) -> tuple[float, list[float]]:
 def spread(times: list[float], scale: float = 1.0, fmt: str = "{:.3g}") -> str:
     vals = [scale / t if scale != 1.0 else t for t in times]
     return f"min {fmt.format(min(vals))} / max {fmt.format(max(vals))} over {len(vals)} runs"
+
+
+def percentile(v: list[float], q: float) -> float:
+    """The ``q`` th percentile (0-100) of ``v``: the nearest sample, no interpolation."""
+    s = sorted(v)
+    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
+
+
+@contextmanager
+def busy_loops(n: int) -> Iterator[None]:
+    """``n`` processes spinning on a core each while the block runs (a loaded machine)."""
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield
+    finally:
+        for sp in spinners:
+            sp.kill()
+            sp.wait()
 
 
 def machine() -> str:

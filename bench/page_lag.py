@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import re
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import start_demo  # noqa: E402
+from common import busy_loops, start_demo  # noqa: E402
 
 from jerboa_lab.webui.headless_browser import CHROMIUM, CHROMIUM_ARGS, stop_process  # noqa: E402
 from jerboa_lab.webui.server import free_port  # noqa: E402
@@ -44,7 +43,6 @@ def _unpaced_child() -> int:
 def run(throttle: float, seconds: float, every: float, busy: int, paced: bool) -> None:
     from playwright.sync_api import sync_playwright
 
-    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)]
     port = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="page-lag-"))
     args = ["--port", str(port), "--no-record", "--duration", str(seconds + 60)]
@@ -58,7 +56,7 @@ def run(throttle: float, seconds: float, every: float, busy: int, paced: bool) -
     print(f"pacing {'on' if paced else 'off'}, page CPU throttled {throttle:g}x, busy loops {busy}")
     print("  t (s)   lag (s)   read (s)   update   MB received")
     try:
-        with sync_playwright() as pw:
+        with busy_loops(busy), sync_playwright() as pw:
             b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = b.new_page(viewport={"width": 1600, "height": 1000})
             if throttle > 1:
@@ -79,8 +77,6 @@ def run(throttle: float, seconds: float, every: float, busy: int, paced: bool) -
             b.close()
     finally:
         stop_process(proc)
-        for s in spinners:
-            s.kill()
 
 
 def main() -> None:
