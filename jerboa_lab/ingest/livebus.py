@@ -6,8 +6,9 @@ Threads (none of them ever waits on another's work):
   preallocated ring buffer (one ``struct.pack_into``). Nothing else happens on this thread, so a
   slow consumer can never make it miss frames from the interface. If the ring is full the frame is
   counted as ``overflow`` (reported in :meth:`LiveBusSource.stats`), never waited for.
-- **pump**: every ``batch_interval_s`` (10 ms) it takes everything in the ring as one numpy
-  :class:`FrameBatch` (a view of the records, no per-frame Python work), merges the frames this
+- **pump**: as soon as the receive thread has drained a burst of frames (at most every
+  ``batch_min_interval_s``, 4 ms; at least every ``batch_interval_s``, 10 ms, for the time-driven
+  work) it takes everything in the ring as one numpy :class:`FrameBatch` (a view of the records, no per-frame Python work), merges the frames this
   host sent, then feeds accounting, the incremental :class:`LiveTelemetry`, the recorder's queue,
   the control-frame listeners and any batch taps.
 - **recorder** (optional, :mod:`jerboa_lab.ingest.recorder`): writes the batches to MCAP.
@@ -274,6 +275,7 @@ class LiveBusSource(Source):
         metadata: Mapping[str, Any] | None = None,
         ring_frames: int = 1 << 20,
         batch_interval_s: float = 0.01,
+        batch_min_interval_s: float = 0.004,
         telemetry: bool = True,
         telemetry_update_s: float = 0.25,
         rx_poll_s: float = 0.001,
@@ -283,8 +285,11 @@ class LiveBusSource(Source):
     ):
         """Open nothing yet; :meth:`start` opens the bus (and the recording).
 
-        ``batch_interval_s``: how often received frames are handed on (latency of telemetry and
-        listeners). ``telemetry_update_s``: how often pending frames are converted to telemetry
+        Received frames are handed on (recorder, telemetry, listeners, batch taps) when they
+        arrive, at most every ``batch_min_interval_s`` (this bounds the pump's cost on a busy bus)
+        and at least every ``batch_interval_s``. Handing them on at fixed intervals instead added
+        up to an interval to every frame's latency (docs/webui.md, the path from a frame to the
+        page). ``telemetry_update_s``: how often pending frames are converted to telemetry
         when nobody asks (keeps memory bounded; :meth:`telemetry_window` converts on demand).
         ``bus``: an already-open python-can bus to use instead of opening ``spec`` (tests).
         """
@@ -307,6 +312,8 @@ class LiveBusSource(Source):
         self.record_path = Path(record_path) if record_path else None
         self.metadata = dict(metadata or {})
         self.batch_interval_s = float(batch_interval_s)
+        self.batch_min_interval_s = min(float(batch_min_interval_s), self.batch_interval_s)
+        self._arrived = threading.Event()  # set by the receive thread after each burst
         self.telemetry_update_s = float(telemetry_update_s)
         self.rx_poll_s = float(rx_poll_s)
         self._ring = FrameRing(ring_frames)
@@ -365,6 +372,7 @@ class LiveBusSource(Source):
             self._close_bus()
             return
         self._stop.set()
+        self._arrived.set()  # wakes the pump
         if self._rx_thread is not None:
             self._rx_thread.join(timeout=5.0)
         if self._pump_thread is not None:
@@ -405,9 +413,13 @@ class LiveBusSource(Source):
         """
         bus, put, stop = self._bus, self._ring.put, self._stop
         recv, sleep, poll = bus.recv, time.sleep, self.rx_poll_s
+        arrived = self._arrived.set
+        got = False
         while not stop.is_set():
             try:
                 m = recv(0.05)
+                if m is not None:
+                    got = True
                 while m is not None:
                     ts = m.timestamp
                     if self._t_offset is None:
@@ -425,6 +437,9 @@ class LiveBusSource(Source):
                         bytes(m.data[:8]) if m.data else b"",
                     )
                     m = recv(0.0)
+                if got:
+                    got = False
+                    arrived()  # the pump hands the burst on (at most every batch_min_interval_s)
             except Exception as e:  # interface died (unplugged adapter, server gone)
                 self.error = f"receive failed: {type(e).__name__}: {e}"
                 log.error("CAN receive stopped: %s", e)
@@ -433,7 +448,19 @@ class LiveBusSource(Source):
                 sleep(poll)
 
     def _pump_loop(self) -> None:
-        while not self._stop.wait(self.batch_interval_s):
+        """Pump when frames have arrived (or every ``batch_interval_s``), at most every
+        ``batch_min_interval_s``."""
+        stop, arrived, mono = self._stop, self._arrived, time.monotonic
+        last = mono()
+        while not stop.is_set():
+            arrived.wait(self.batch_interval_s)
+            early = self.batch_min_interval_s - (mono() - last)
+            if early > 0 and stop.wait(early):
+                break
+            if stop.is_set():
+                break
+            arrived.clear()  # before the drain: a frame put after it sets it again
+            last = mono()
             try:
                 self._pump_once()
             except Exception as e:  # keep pumping: losing the pump would lose everything after
@@ -609,6 +636,15 @@ class LiveBusSource(Source):
                     )
                 )
             return self._live.window(seconds)
+
+    def converted_window(self, seconds: float | None = None) -> Any:
+        """:meth:`telemetry_window` without converting the frames that arrived since the last
+        conversion (a page update converts 32 times a second, the pump every
+        ``telemetry_update_s``): what a frequent check reads."""
+        with self._tel_lock:
+            if self._live is not None:
+                return self._live.converted_window(seconds)
+        return self.telemetry_window(seconds)
 
     def provisional_window(self, seconds: float | None = None) -> tuple[Any, int]:
         """:meth:`telemetry_window` plus the provisional newest rows, and how many end it.

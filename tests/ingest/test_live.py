@@ -380,3 +380,75 @@ def test_live_batches_iterator(profile):
     tx.shutdown()
     assert not th.is_alive()
     assert sum(len(b) for b in got) == len(msgs)
+
+
+def test_frames_are_handed_on_when_they_arrive_not_at_the_next_interval(profile):
+    """With a 2 s batch interval, a burst reaches the batch taps within a fraction of it: the
+    pump runs when the receive thread has drained frames (the fixed-interval pump made the
+    taps wait up to the whole interval, the latency the page showed)."""
+    import can
+
+    ch = channel()
+    src = LiveBusSource(f"virtual:{ch}", profile, telemetry=False, batch_interval_s=2.0)
+    arrived: list[float] = []
+    src.add_batch_tap(lambda b: arrived.append(time.monotonic()))
+    src.start()
+    try:
+        wait_for_peer(ch, 1)
+        time.sleep(2.5)  # the pump is past its start; taps only see batches from here
+        arrived.clear()
+        tx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+        delays = []
+        for k in range(3):
+            t_sent = time.monotonic()
+            for m in tick_frames(profile, 5, t0=time.time()):
+                tx.send(m)
+            deadline = t_sent + 5.0
+            while not arrived and time.monotonic() < deadline:
+                time.sleep(0.002)
+            assert arrived, f"burst {k}: not handed on within 5 s"
+            delays.append(arrived[0] - t_sent)
+            arrived.clear()
+            time.sleep(0.3 + 0.5 * k)  # a different phase of the 2 s interval each time
+        tx.shutdown()
+    finally:
+        src.stop()
+    assert max(delays) < 1.0, delays  # the interval pump: up to 2 s, on average 1 s
+
+
+def test_a_continuous_stream_is_pumped_at_most_every_min_interval(profile):
+    """A bus that never goes quiet does not make the pump run per frame: at most one batch
+    every ``batch_min_interval_s``, and every frame still arrives."""
+    import can
+
+    ch = channel()
+    src = LiveBusSource(
+        f"virtual:{ch}", profile, telemetry=False, batch_interval_s=0.5, batch_min_interval_s=0.1
+    )
+    batches: list[tuple[float, int]] = []
+    src.add_batch_tap(lambda b: batches.append((time.monotonic(), len(b))))
+    src.start()
+    tx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    try:
+        wait_for_peer(ch, 2)
+        msgs = tick_frames(profile, 750, t0=time.time())  # 7,500 frames
+        t0 = time.monotonic()
+        for i, m in enumerate(msgs):
+            tx.send(m)
+            if i % 10 == 9:
+                time.sleep(0.0015)  # a frame burst every 1.5 ms for about 1.5 s
+        span = time.monotonic() - t0
+        deadline = time.monotonic() + 10
+        while sum(n for _, n in batches) < len(msgs) and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        tx.shutdown()
+        src.stop()
+    assert sum(n for _, n in batches) == len(msgs)
+    during = [t for t, _ in batches if t <= t0 + span]
+    gaps = np.diff(during)
+    # never much faster than 0.1 s (tap times also carry each batch's own processing time)
+    assert len(during) >= 2 and gaps.min() >= 0.08, gaps
+    assert len(during) <= span / 0.1 + 2
+    # and driven by the arrivals, not by the 0.5 s interval
+    assert np.median(gaps) < 0.25, gaps
