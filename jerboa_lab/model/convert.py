@@ -1061,6 +1061,11 @@ class LiveTelemetry:
     def window(self, seconds: float | None = None) -> Telemetry:
         """The newest ``seconds`` of final telemetry (all kept rows if None)."""
         self.update()
+        return self.converted_window(seconds)
+
+    def converted_window(self, seconds: float | None = None) -> Telemetry:
+        """:meth:`window` of the rows converted so far, without converting what is pending: for
+        a frequent check that can wait for the next conversion (each costs milliseconds)."""
         return self._newest(None if seconds is None else int(seconds * self.rate))
 
     def provisional_window(self, seconds: float | None = None) -> tuple[Telemetry, int]:

@@ -61,6 +61,17 @@ def analyse(tel: Any, profile: Profile, events: str = "kinematic") -> TemplateRe
     )
 
 
+def analysed_figure(
+    tel: Any, profile: Profile, events: str = "kinematic"
+) -> tuple[np.ndarray, Any]:
+    """(figure image, stride table) of a telemetry window: :func:`analyse` and :func:`figure` in
+    one call, which the dashboard's figure worker runs. The analysis of the figure's 20 s window
+    takes tens of milliseconds of CPU; on the dashboard's process it held the GIL from the page
+    updates every analysis period (docs/webui.md, the path from a frame to the page)."""
+    r = analyse(tel, profile, events)
+    return figure(r), r.table
+
+
 def stride_phase(t: np.ndarray, td_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Stride index and phase in [0, 1) of each sample (NaN outside complete strides)."""
     k = np.searchsorted(td_t, t, side="right") - 1
@@ -305,8 +316,11 @@ class LiveStrides:
         if not force and self._t_analysed is not None:
             # the check reads only what came since the last analysis (and max_wait_s is the
             # most that can have come before it is due anyway): a fraction of the window, and
-            # this runs every 50 ms. Before the first analysis, it is due.
-            probe = feed.telemetry_window(self.max_wait_s + 2 * self.after_td_s + 0.1)
+            # this runs every 50 ms. Before the first analysis, it is due. A live feed's
+            # converted rows will do (converting for the check cost the dashboard 0.03 cores);
+            # the analysis itself reads the newest.
+            read = getattr(feed, "converted_window", None) or feed.telemetry_window
+            probe = read(self.max_wait_s + 2 * self.after_td_s + 0.1)
             if len(probe) < 2 or not self._due(probe):
                 return self.table
         tel = feed.telemetry_window(self.window_s)

@@ -224,6 +224,27 @@ def test_live_keeps_keep_s_and_windows_match_batch(profile):
             assert np.allclose(w[col], batch[col][i0 : i0 + len(w)], equal_nan=True), col
 
 
+def test_converted_window_reads_without_converting(profile):
+    """``converted_window`` (the stride table's frequent check) returns the rows converted so
+    far and leaves pending frames alone; ``window`` converts them, and the two then agree."""
+    frames = _ramp_bus(profile, 1500)
+    live = LiveTelemetry(profile, t0_unix=float(frames.t.min()))
+    chunks = _feed_in_time_order(live, frames, 0.1)
+    for _ in range(5):
+        next(chunks)
+    first = live.window(None)
+    assert len(first) > 0
+    for _ in range(3):
+        next(chunks)  # 0.3 s more, fed and not converted
+    before = live.converted_window(None)
+    assert np.array_equal(before.t, first.t)  # nothing converted by the read
+    after = live.window(None)
+    assert len(after) >= len(first) + int(0.25 * profile.bus.telemetry_rate_hz)
+    again = live.converted_window(None)
+    assert np.array_equal(again.t, after.t) and np.array_equal(again["x_m"], after["x_m"])
+    assert len(live.converted_window(0.1)) == int(0.1 * profile.bus.telemetry_rate_hz)
+
+
 def test_provisional_rows_extend_the_window_to_the_newest_frames(profile):
     frames = _ramp_bus(profile, 1500)
     live = LiveTelemetry(profile, t0_unix=float(frames.t.min()))

@@ -62,3 +62,51 @@ def test_a_figure_that_comes_late_is_a_named_timeout(monkeypatch):
         assert type(ei.value) is render.RenderTimeout  # named, and a TimeoutError for callers
     finally:
         render.shutdown()
+
+
+class _Window:
+    """A feed whose window is one fixed telemetry table."""
+
+    def __init__(self, tel) -> None:
+        self.tel = tel
+
+    def telemetry_window(self, seconds=None):
+        return self.tel
+
+
+def test_the_template_figure_is_analysed_in_the_worker(profile, monkeypatch):
+    """The figure's analysis (tens of ms of CPU on its 20 s window) runs in the worker with the
+    drawing, off the dashboard's GIL: the dashboard's figure comes with the analysis disabled
+    in this process, and the worker's stride table equals the analysis run here."""
+    import pandas as pd
+
+    from jerboa_lab.cli.simbridge import run_simulation
+    from jerboa_lab.webui import template_panel
+    from jerboa_lab.webui.app import LabApp
+    from jerboa_lab.webui.compare import SimRequest
+    from jerboa_lab.webui.dashboard import Dashboard
+    from jerboa_lab.webui.server import free_port, open_server
+
+    tel = run_simulation(SimRequest(body="point-mass", n_strides=12), profile)
+    expected = template_panel.analyse(tel, profile).table
+    try:
+        image, table = render.render(template_panel.analysed_figure, tel, profile)
+        assert image.ndim == 3 and image.shape[2] == 3 and image.std() > 0  # a drawn figure
+        assert len(expected) >= 8
+        pd.testing.assert_frame_equal(table, expected)
+
+        def not_here(*a, **k):
+            raise AssertionError("the figure's analysis ran in the dashboard's process")
+
+        monkeypatch.setattr(template_panel, "analyse", not_here)
+        web = open_server(port=free_port())
+        try:
+            app = LabApp(web, profile, None)
+            dash = Dashboard(app, _Window(tel), profile, overlay=None)
+            dash._update_figure()
+            assert np.array_equal(np.asarray(dash.template_img.image), image)
+            app.stop()
+        finally:
+            web.stop()
+    finally:
+        render.shutdown()
