@@ -845,16 +845,14 @@ class Dashboard:
         tel = self.feed.telemetry_window(self.analysis_window_s)
         if len(tel) < 200:
             return
-        try:  # analysed and drawn in the figure worker: its CPU stays off this process's GIL
-            image, table = figures.render(template_panel.analysed_figure, tel, self.profile)
-        except (figures.RenderTimeout, figures.BrokenProcessPool):
-            raise  # the worker's own trouble: named by the figure loop
-        except Exception as e:  # the analysis failed; the stride table says why, the figure stays
+        try:
+            result = template_panel.analyse(tel, self.profile)
+        except Exception as e:  # the stride table says why; the figure keeps its last state
             log.debug("template figure skipped: %s", e)
             return
-        self.template_img.image = image
+        self.template_img.image = figures.render(template_panel.figure, result)
         if self.overlay is not None:
-            err = self.overlay.errors(table)
+            err = self.overlay.errors(result.table)
             if err is not None and len(err["stride"]):
                 self.pred_plot.data = (
                     err["stride"],

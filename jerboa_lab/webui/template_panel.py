@@ -61,17 +61,6 @@ def analyse(tel: Any, profile: Profile, events: str = "kinematic") -> TemplateRe
     )
 
 
-def analysed_figure(
-    tel: Any, profile: Profile, events: str = "kinematic"
-) -> tuple[np.ndarray, Any]:
-    """(figure image, stride table) of a telemetry window: :func:`analyse` and :func:`figure` in
-    one call, which the dashboard's figure worker runs. The analysis of the figure's 20 s window
-    takes tens of milliseconds of CPU; on the dashboard's process it held the GIL from the page
-    updates every analysis period (docs/webui.md, the path from a frame to the page)."""
-    r = analyse(tel, profile, events)
-    return figure(r), r.table
-
-
 def stride_phase(t: np.ndarray, td_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Stride index and phase in [0, 1) of each sample (NaN outside complete strides)."""
     k = np.searchsorted(td_t, t, side="right") - 1

@@ -60,9 +60,7 @@ def test_live_stride_numbers_and_before_after_match_the_offline_analysis(monkeyp
     from jerboa_lab.webui.server import free_port, open_server
 
     # the figure costs a worker process a few hundred ms per analysis; this test reads tables
-    monkeypatch.setattr(
-        "jerboa_lab.webui.render.render", lambda fn, *a: (np.zeros((2, 2, 3)), None)
-    )
+    monkeypatch.setattr("jerboa_lab.webui.render.render", lambda fn, *a: np.zeros((2, 2, 3)))
     profile = load_profile()
     spec = profile.gains["k_t"]
     target = spec.max if spec.default < spec.max else spec.min

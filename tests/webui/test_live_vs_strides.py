@@ -189,9 +189,7 @@ def _dashboard(feed, profile, monkeypatch):
     from jerboa_lab.webui.server import free_port, open_server
 
     # the figure costs a worker process a few hundred ms per analysis; these tests read tables
-    monkeypatch.setattr(
-        "jerboa_lab.webui.render.render", lambda fn, *a: (np.zeros((2, 2, 3)), None)
-    )
+    monkeypatch.setattr("jerboa_lab.webui.render.render", lambda fn, *a: np.zeros((2, 2, 3)))
     web = open_server(port=free_port())
     app = LabApp(web, profile, None)
     return web, app, Dashboard(app, feed, profile, overlay=None)

@@ -437,7 +437,7 @@ def test_a_slow_template_figure_does_not_hold_the_stride_table_up(profile, monke
     def slow_render(fn, *args):
         rendering.append(time.monotonic())
         time.sleep(3.0)  # a render worker short of CPU
-        return np.zeros((2, 2, 3), np.uint8), None  # (image, stride table)
+        return np.zeros((2, 2, 3), np.uint8)
 
     monkeypatch.setattr("jerboa_lab.webui.render.render", slow_render)
     tel = run_simulation(SimRequest(body="point-mass", n_strides=40), profile)
