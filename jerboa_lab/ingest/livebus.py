@@ -7,9 +7,9 @@ Threads (none of them ever waits on another's work):
   slow consumer can never make it miss frames from the interface. If the ring is full the frame is
   counted as ``overflow`` (reported in :meth:`LiveBusSource.stats`), never waited for.
 - **pump**: as soon as the receive thread has drained a burst of frames (at most every
-  ``batch_min_interval_s``, 4 ms; at least every ``batch_interval_s``, 10 ms, for the time-driven
-  work) it takes everything in the ring as one numpy :class:`FrameBatch` (a view of the records, no per-frame Python work), merges the frames this
-  host sent, then feeds accounting, the incremental :class:`LiveTelemetry`, the recorder's queue,
+  ``batch_min_interval_s``, 4 ms; at least every ``batch_interval_s``, 10 ms, for the
+  time-driven work) it takes everything in the ring as one numpy :class:`FrameBatch` (a view of
+  the records, no per-frame Python work), merges the frames this host sent, then feeds accounting, the incremental :class:`LiveTelemetry`, the recorder's queue,
   the control-frame listeners and any batch taps.
 - **recorder** (optional, :mod:`jerboa_lab.ingest.recorder`): writes the batches to MCAP.
 
