@@ -9,8 +9,9 @@ Threads (none of them ever waits on another's work):
 - **pump**: as soon as the receive thread has drained a burst of frames (at most every
   ``batch_min_interval_s``, 4 ms; at least every ``batch_interval_s``, 10 ms, for the
   time-driven work) it takes everything in the ring as one numpy :class:`FrameBatch` (a view of
-  the records, no per-frame Python work), merges the frames this host sent, then feeds accounting, the incremental :class:`LiveTelemetry`, the recorder's queue,
-  the control-frame listeners and any batch taps.
+  the records, no per-frame Python work), merges the frames this host sent, then feeds
+  accounting, the incremental :class:`LiveTelemetry`, the recorder's queue, the control-frame
+  listeners and any batch taps.
 - **recorder** (optional, :mod:`jerboa_lab.ingest.recorder`): writes the batches to MCAP.
 
 The ring holds ``ring_frames`` frames (default 2**20 = 24 MiB, 58 s at 18k frames/s), so even a
