@@ -93,7 +93,7 @@ def run(repeats: int = 5, duration_s: float = 20.0) -> list[Result]:
         for body in BODIES:
             out = Path(tmp) / f"{body}.mcap"
             argv = ["sim", "--body", body, "--duration", str(duration_s), "--keep-going",
-                    "--start-time", "1765000000", "-o", str(out)]  # fmt: skip
+                    "--start-time", "1765000000", "--force", "-o", str(out)]  # fmt: skip
             for g, v in GAINS.get(body, {}).items():
                 argv += ["--gain", f"{g}={v:g}"]
             cpus, walls, loops = [], [], []
