@@ -107,7 +107,7 @@ def _cli(folder: Path, jobs: int, out: Path) -> tuple[float, float]:
     import sys
 
     cmd = [sys.executable, "-m", "jerboa_lab", "strides", str(folder), "-o", str(out)]
-    cmd += ["--jobs", str(jobs), "--no-progress"]
+    cmd += ["--jobs", str(jobs), "--no-progress", "--force"]  # each repeat replaces its table
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True)
