@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import statistics
 import sys
 import tempfile
@@ -44,6 +43,7 @@ from common import Result, percentile, start_demo  # noqa: E402
 
 from jerboa_lab.webui.headless_browser import CHROMIUM, GL_COUNTER  # noqa: E402
 from jerboa_lab.webui.headless_browser import CHROMIUM_ARGS as ARGS  # noqa: E402
+from jerboa_lab.webui.server import free_port  # noqa: E402
 
 VIEW = (1600, 1000)
 OBSERVER = """
@@ -108,12 +108,6 @@ ARRIVAL_HOOK = """
   window.Worker = Hooked;
 })();
 """
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def tree_cpu_s(pid: int) -> float:

@@ -415,12 +415,10 @@ class LiveBusSource(Source):
         bus, put, stop = self._bus, self._ring.put, self._stop
         recv, sleep, poll = bus.recv, time.sleep, self.rx_poll_s
         arrived = self._arrived.set
-        got = False
         while not stop.is_set():
             try:
                 m = recv(0.05)
-                if m is not None:
-                    got = True
+                burst = m is not None
                 while m is not None:
                     ts = m.timestamp
                     if self._t_offset is None:
@@ -438,8 +436,7 @@ class LiveBusSource(Source):
                         bytes(m.data[:8]) if m.data else b"",
                     )
                     m = recv(0.0)
-                if got:
-                    got = False
+                if burst:
                     arrived()  # the pump hands the burst on (at most every batch_min_interval_s)
             except Exception as e:  # interface died (unplugged adapter, server gone)
                 self.error = f"receive failed: {type(e).__name__}: {e}"

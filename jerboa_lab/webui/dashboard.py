@@ -834,12 +834,6 @@ class Dashboard:
             table, t_change, gains.get("xdot_star")
         )
 
-    def _update_analysis(self) -> None:
-        """The stride table if due, then the template figure (what the two analysis threads
-        do, in one call)."""
-        self._update_strides()
-        self._update_figure()
-
     def _update_figure(self) -> None:
         """The template figure of ``analysis_window_s`` and the overlay's error chart."""
         tel = self.feed.telemetry_window(self.analysis_window_s)

@@ -83,7 +83,8 @@ def test_live_stride_numbers_and_before_after_match_the_offline_analysis(monkeyp
         seen: dict[float, set[int]] = {}  # touchdown time -> every number the live table gave
         while feed.fed_to < t0 + DURATION_S:
             feed.advance(STEP_S)
-            dash._update_analysis()
+            dash._update_strides()  # what the stride and figure threads do
+            dash._update_figure()
             table = dash.session_strides.table
             if table is not None:
                 for t, k in zip(table["t_td"], table["stride"], strict=True):
