@@ -71,7 +71,12 @@ STANCE_SERIES = {
     "scale": "stance",
     "width": 0.0,
 }
-STANCE_SCALE = {"x": {"time": False}, "stance": {"auto": False, "range": (0.0, 1.0)}}
+STANCE_RIBBON = 8.0
+"""The stance ribbon fills the bottom 1/STANCE_RIBBON of each live chart: a browser without a GPU
+fills the shaded area in software on every update, and across the whole height it cost 1.9 ms
+of the page's main thread per update for the four charts, about 0.4 ms as a ribbon
+(docs/webui.md, Performance)."""
+STANCE_SCALE = {"x": {"time": False}, "stance": {"auto": False, "range": (0.0, STANCE_RIBBON)}}
 PLOTS: dict[str, tuple[str, list[tuple[str, dict]]]] = {
     "height": ("hip height z (m)", [("z_m", _series("z (m)", "#1f77b4"))]),
     "leg": (
@@ -158,6 +163,13 @@ SCENE_OFF_STYLE = (
 """The style sheet that hides the 3-D view. viser re-renders its WebGL view once a second
 whether or not anything changed; a browser without a GPU renders it in software and reads
 each frame back, a 20-600 ms stall of the page's main thread (docs/webui.md, Performance)."""
+
+
+SCROLL_LAYER_STYLE = "<style>.mantine-ScrollArea-viewport { will-change: scroll-position; }</style>"
+"""The style sheet that gives each scrolling panel a compositor layer of its own. Without it,
+the charts' canvases (each a layer) sit in a panel that scrolls on the page's layer, and the
+browser re-decides the page's layers after every update: 4.2 ms of the page's main thread per
+update in chromium, 1.3 ms with it (docs/webui.md, Performance)."""
 
 
 def _clock_html(text: str, update: int | None = None) -> str:
@@ -259,6 +271,7 @@ class Dashboard:
         self.alarm_html = gui.add_html("", order=-100.0)
         # While the 3-D view is off, a style sheet hides viser's WebGL canvas (set_3d_view).
         self.scene_off_html = gui.add_html(SCENE_OFF_STYLE, order=-99.0, visible=not self.show_3d)
+        gui.add_html(SCROLL_LAYER_STYLE, order=-98.0)
         panel = gui.add_panel()
         with panel.add_tab("Live"):
             self.stale_md = gui.add_markdown("*waiting for data…*")
@@ -566,9 +579,18 @@ class Dashboard:
                 next_t = time.monotonic()
             self._stop.wait(max(0.0, delay))
 
+    def _converted(self, seconds: float | None) -> Any:
+        """The feed's rows converted so far, for the readers beside the page update (control
+        panels, events, analyses): a live feed converts under a lock, and a conversion on
+        another thread would hold the next page update waiting for it. The page update
+        converts 32 times a second, so these rows are at most one update old. A feed that
+        converts nothing itself (a replay) is read as it is."""
+        read = getattr(self.feed, "converted_window", None) or self.feed.telemetry_window
+        return read(seconds)
+
     def status(self) -> tuple[int | None, int | None]:
         """(mode, armed) of the newest sample that has them, for the control panels."""
-        tel = self.feed.telemetry_window(3.0)
+        tel = self._converted(3.0)
         if not len(tel):
             return None, None
         mode, armed = tel.columns["mode"], tel.columns["armed"]
@@ -581,7 +603,7 @@ class Dashboard:
     def body(self) -> str | None:
         """The body the robot reports (ControllerState.body) in its newest sample, as a label
         (``point-mass`` ...); None while unknown. The gain panel checks gains against it."""
-        tel = self.feed.telemetry_window(3.0)
+        tel = self._converted(3.0)
         if not len(tel) or "body" not in tel.columns:
             return None
         code = tel.columns["body"]
@@ -646,10 +668,13 @@ class Dashboard:
             banner = status_banner(self._tl_state, None if newest is None else now - newest)
             if banner != self.stale_md.content:  # a markdown change costs the browser ms
                 self.stale_md.content = banner
-            self._update_alarms(tel if len(tel) else final, now)
-            self.events_view.update(self.feed)  # the feed's newest rows, not the charts'
         if redraw:
             srv.flush()  # send the batch now, not at the end of viser's 16 ms send window
+        # After the flush: the batch with the newest data does not wait for them (a change of
+        # the alarm lines or the event log, rare, follows within viser's 16 ms send window)
+        with one_batch(srv):
+            self._update_alarms(tel if len(tel) else final, now)
+            self.events_view.update(self.feed)  # the feed's newest rows, not the charts'
         if now - self._last_health >= 0.5:
             self._last_health = now
             stats = self.feed.stats() if hasattr(self.feed, "stats") else None
@@ -789,7 +814,7 @@ class Dashboard:
         return kept.slice(i0, max(i0, i1))
 
     def _take_review(self, mono: float) -> Any:
-        self._review = self.feed.telemetry_window(None)
+        self._review = self._converted(None)
         self._review_at = mono
         self._review_gen = self.timeline.generation
         return self._review
@@ -826,7 +851,7 @@ class Dashboard:
         if self.live_strides.analyses == done:
             return
         self.strides_md.content = "**Last strides**\n\n" + views.stride_table_markdown(table)
-        gains = template_panel.gains_in_force(self.feed.telemetry_window(0.5), self.profile)
+        gains = template_panel.gains_in_force(self._converted(0.5), self.profile)
         t_change = self.last_gain_change_t
         if t_change is None:  # no change made here (a replay): the robot's reported gains
             t_change = views.last_gain_change_t(table)
@@ -836,7 +861,7 @@ class Dashboard:
 
     def _update_figure(self) -> None:
         """The template figure of ``analysis_window_s`` and the overlay's error chart."""
-        tel = self.feed.telemetry_window(self.analysis_window_s)
+        tel = self._converted(self.analysis_window_s)
         if len(tel) < 200:
             return
         try:

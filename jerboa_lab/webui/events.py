@@ -449,12 +449,14 @@ class EventsView:
 
     def update(self, feed: Any) -> None:
         """Scan the feed's new rows for the robot's events (when due); redraw if the log
-        changed. ``feed``: anything with ``telemetry_window(seconds)``."""
+        changed. ``feed``: anything with ``telemetry_window(seconds)``; its
+        ``converted_window`` if it has one (the rows the page update just converted: a second
+        conversion would hold the feed's lock, and the next page update with it)."""
         now = time.monotonic()
         if now - self._last_scan >= self.scan_period_s:
             span = min(self.max_scan_s, now - self._last_scan + 2.0)
             self._last_scan = now
-            tel = feed.telemetry_window(span)
+            tel = (getattr(feed, "converted_window", None) or feed.telemetry_window)(span)
             for e in self.robot.scan(tel):
                 self.log.add(e)
             if len(tel):

@@ -363,7 +363,11 @@ def _fmt_speed(s: float) -> str:
 
 
 def status_html(st: TimelineState, drawn_t: float | None, note: str = "") -> str:
-    """The timeline's status line; ``data-*`` attributes carry the numbers (tests read them)."""
+    """The timeline's status line; ``data-*`` attributes carry the numbers (tests read them).
+
+    Times to 0.1 s, as shown: the line then changes about 10 times a second while following
+    the newest sample, not on every page update (each change is a new element for the page to
+    lay out and paint)."""
     if st.live:
         state = "live" if st.following else ("reviewing" if st.playing else "paused")
         head = {
@@ -389,7 +393,7 @@ def status_html(st: TimelineState, drawn_t: float | None, note: str = "") -> str
     tail = f' · <span style="color:#b00000">{html.escape(note)}</span>' if note else ""
     return (
         f'<div id="jerboa-timeline" data-state="{state}" data-t="{t}" '
-        f'data-start="{st.t_start:.3f}" data-end="{st.t_end:.3f}" data-speed="{st.speed:g}" '
+        f'data-start="{st.t_start:.1f}" data-end="{st.t_end:.1f}" data-speed="{st.speed:g}" '
         f'data-loop="{int(st.loop)}" style="font:13px/1.4 sans-serif;padding:2px 12px">'
         f"<b>{html.escape(head)}</b> · t = {t} s of {span}{extra}{tail}</div>"
     )

@@ -84,6 +84,16 @@ def demo_scenario(tmp_path, profile) -> tuple[Path, dict[str, float]]:
         print(f"E-STOP shown {time.monotonic() - started.t0:.1f} s after goto")
         text_of(page, "does not replace the robot's hardware kill switch")
         assert page.locator("canvas").count() >= 5  # the 3-D scene and the uPlot charts
+        # Each chart scrolls with its panel on a compositor layer of its own (the style sheet
+        # dashboard.SCROLL_LAYER_STYLE on viser's scroll areas): without it the page redid its
+        # layers after every update, 4 ms of its main thread (docs/webui.md, Performance).
+        layers = page.evaluate(
+            """() => [...document.querySelectorAll('.uplot')].map((u) => {
+              const v = u.closest('.mantine-ScrollArea-viewport');
+              return v ? getComputedStyle(v).willChange : 'no scroll area';
+            })"""
+        )
+        assert len(layers) >= 4 and set(layers) == {"scroll-position"}, layers
         if "FAULT" in text_of(page, r"Robot: \**(stance|flight|FAULT)"):
             screenshot(page, "demo-faulted")  # it faulted while the page loaded
             raise RobotFaulted
