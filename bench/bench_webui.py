@@ -23,6 +23,7 @@ The figures are the median over the windows (min/max in the spread).
 
     python bench/bench_webui.py                      # 5 windows of 8 s
     python bench/bench_webui.py --repeats 3 --seconds 20 --json out.json
+    python bench/bench_webui.py --repeats 4 --tree /tmp/old   # the demo of another checkout
 """
 
 from __future__ import annotations
@@ -179,10 +180,12 @@ def run(
     view_3d: bool = False,
     plain_atomic: bool = False,
     page_rate: float | None = None,
+    tree: Path | None = None,
 ) -> list[Result]:
     """Measure ``repeats`` consecutive windows of ``seconds`` on one demo + browser
     (``plain_atomic``: each whole page update inside viser's ``atomic()``, the form before
-    ``one_batch``, through bench/sender_hold.py's instrumented entry point)."""
+    ``one_batch``, through bench/sender_hold.py's instrumented entry point; ``tree``: the demo
+    of another checkout, through bench/tree_entry.py)."""
     from playwright.sync_api import sync_playwright
 
     port = free_port()
@@ -195,6 +198,11 @@ def run(
     if plain_atomic:
         os.environ["JERBOA_BENCH_PLAIN_ATOMIC"] = "1"
         entry = [str(Path(__file__).resolve().parent / "sender_hold.py"), "--child"]
+    if tree is not None:
+        if entry:
+            raise SystemExit("--tree and --plain-atomic do not go together")
+        os.environ["JERBOA_TREE"] = str(tree)
+        entry = [str(Path(__file__).resolve().parent / "tree_entry.py")]
     proc = start_demo(args, tmp, entry=entry)
     try:
         with sync_playwright() as pw:
@@ -306,11 +314,23 @@ def main() -> None:
     ap.add_argument(
         "--page-rate", type=float, help="the demo's --page-rate (default: the demo's default)"
     )
+    ap.add_argument(
+        "--tree",
+        type=Path,
+        help="run the demo of another checkout (an A/B against an older commit: git worktree "
+        "add /tmp/old COMMIT; then --tree /tmp/old). PYTHONPATH alone does not do it with an "
+        "editable install: see bench/tree_entry.py",
+    )
     a = ap.parse_args()
     global VIEW
     VIEW = tuple(int(v) for v in a.viewport.split("x"))  # type: ignore[assignment]
     results = run(
-        a.repeats, a.seconds, view_3d=a.view_3d, plain_atomic=a.plain_atomic, page_rate=a.page_rate
+        a.repeats,
+        a.seconds,
+        view_3d=a.view_3d,
+        plain_atomic=a.plain_atomic,
+        page_rate=a.page_rate,
+        tree=a.tree,
     )
     for r in results:
         print(f"{r.name}: {r.ours:.3g} {r.unit} (target {r.target}) {r.spread} {r.note}")
