@@ -452,10 +452,7 @@ class LiveBusSource(Source):
         last = mono()
         while not stop.is_set():
             arrived.wait(self.batch_interval_s)
-            early = self.batch_min_interval_s - (mono() - last)
-            if early > 0 and stop.wait(early):
-                break
-            if stop.is_set():
+            if stop.wait(max(0.0, self.batch_min_interval_s - (mono() - last))):
                 break
             arrived.clear()  # before the drain: a frame put after it sets it again
             last = mono()

@@ -579,18 +579,9 @@ class Dashboard:
                 next_t = time.monotonic()
             self._stop.wait(max(0.0, delay))
 
-    def _converted(self, seconds: float | None) -> Any:
-        """The feed's rows converted so far, for the readers beside the page update (control
-        panels, events, analyses): a live feed converts under a lock, and a conversion on
-        another thread would hold the next page update waiting for it. The page update
-        converts 32 times a second, so these rows are at most one update old. A feed that
-        converts nothing itself (a replay) is read as it is."""
-        read = getattr(self.feed, "converted_window", None) or self.feed.telemetry_window
-        return read(seconds)
-
     def status(self) -> tuple[int | None, int | None]:
         """(mode, armed) of the newest sample that has them, for the control panels."""
-        tel = self._converted(3.0)
+        tel = views.converted_rows(self.feed, 3.0)
         if not len(tel):
             return None, None
         mode, armed = tel.columns["mode"], tel.columns["armed"]
@@ -603,7 +594,7 @@ class Dashboard:
     def body(self) -> str | None:
         """The body the robot reports (ControllerState.body) in its newest sample, as a label
         (``point-mass`` ...); None while unknown. The gain panel checks gains against it."""
-        tel = self._converted(3.0)
+        tel = views.converted_rows(self.feed, 3.0)
         if not len(tel) or "body" not in tel.columns:
             return None
         code = tel.columns["body"]
@@ -814,7 +805,7 @@ class Dashboard:
         return kept.slice(i0, max(i0, i1))
 
     def _take_review(self, mono: float) -> Any:
-        self._review = self._converted(None)
+        self._review = views.converted_rows(self.feed, None)
         self._review_at = mono
         self._review_gen = self.timeline.generation
         return self._review
@@ -851,7 +842,7 @@ class Dashboard:
         if self.live_strides.analyses == done:
             return
         self.strides_md.content = "**Last strides**\n\n" + views.stride_table_markdown(table)
-        gains = template_panel.gains_in_force(self._converted(0.5), self.profile)
+        gains = template_panel.gains_in_force(views.converted_rows(self.feed, 0.5), self.profile)
         t_change = self.last_gain_change_t
         if t_change is None:  # no change made here (a replay): the robot's reported gains
             t_change = views.last_gain_change_t(table)
@@ -861,7 +852,7 @@ class Dashboard:
 
     def _update_figure(self) -> None:
         """The template figure of ``analysis_window_s`` and the overlay's error chart."""
-        tel = self._converted(self.analysis_window_s)
+        tel = views.converted_rows(self.feed, self.analysis_window_s)
         if len(tel) < 200:
             return
         try:

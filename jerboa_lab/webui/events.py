@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from jerboa_lab.model.frames import Fault, Mode
+from jerboa_lab.webui import views
 
 MAX_EVENTS = 1000
 SHOWN_EVENTS = 60
@@ -449,14 +450,13 @@ class EventsView:
 
     def update(self, feed: Any) -> None:
         """Scan the feed's new rows for the robot's events (when due); redraw if the log
-        changed. ``feed``: anything with ``telemetry_window(seconds)``; its
-        ``converted_window`` if it has one (the rows the page update just converted: a second
-        conversion would hold the feed's lock, and the next page update with it)."""
+        changed. ``feed``: anything with ``telemetry_window(seconds)``, read through
+        :func:`~jerboa_lab.webui.views.converted_rows` (no second conversion per page update)."""
         now = time.monotonic()
         if now - self._last_scan >= self.scan_period_s:
             span = min(self.max_scan_s, now - self._last_scan + 2.0)
             self._last_scan = now
-            tel = (getattr(feed, "converted_window", None) or feed.telemetry_window)(span)
+            tel = views.converted_rows(feed, span)
             for e in self.robot.scan(tel):
                 self.log.add(e)
             if len(tel):

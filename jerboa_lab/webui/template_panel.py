@@ -15,6 +15,7 @@ import numpy as np
 
 from jerboa_lab.model.frames import Mode
 from jerboa_lab.model.profile import GAIN_NAMES, Profile
+from jerboa_lab.webui import views
 
 FIG_SIZE_IN = (6.4, 4.8)
 FIG_DPI = 75
@@ -308,8 +309,7 @@ class LiveStrides:
             # this runs every 50 ms. Before the first analysis, it is due. A live feed's
             # converted rows will do (converting for the check cost the dashboard 0.03 cores);
             # the analysis itself reads the newest.
-            read = getattr(feed, "converted_window", None) or feed.telemetry_window
-            probe = read(self.max_wait_s + 2 * self.after_td_s + 0.1)
+            probe = views.converted_rows(feed, self.max_wait_s + 2 * self.after_td_s + 0.1)
             if len(probe) < 2 or not self._due(probe):
                 return self.table
         tel = feed.telemetry_window(self.window_s)

@@ -108,6 +108,16 @@ def clock_text(newest_unix: float, t_s: float, updates: int, age_ms: float) -> s
     )
 
 
+def converted_rows(feed: Any, seconds: float | None) -> Any:
+    """The newest ``seconds`` of ``feed``'s rows converted so far (its ``converted_window``),
+    for the readers beside the page update: the control panels, the events scan, the analyses.
+    A live feed converts under a lock, and a conversion on another thread would hold the next
+    page update waiting for it; the page update converts 32 times a second, so these rows are
+    at most one update old. A feed that converts nothing itself (a replay) is read as it is."""
+    read = getattr(feed, "converted_window", None) or feed.telemetry_window
+    return read(seconds)
+
+
 def newest_unix(tel: Any) -> float | None:
     """Absolute time of the newest sample, or None if empty."""
     if not len(tel):

@@ -77,8 +77,9 @@ def test_readers_beside_the_page_update_never_convert(live_dashboard):
     assert calls["n"] == 1
     shown = feed.converted_window(None)
     feed.feed(0.3)  # frames waiting for the next page update
-    mode, armed = dash.status()
-    assert mode is not None and armed is not None  # read from the converted rows
+    known = np.flatnonzero(shown["mode"] >= 0)
+    assert known.size  # the robot's state, read from the converted rows
+    assert dash.status() == (int(shown["mode"][known[-1]]), int(shown["armed"][known[-1]]))
     assert dash.body() == "point-mass"
     dash.events_view._last_scan = -math.inf  # scan now
     dash.events_view.update(feed)
